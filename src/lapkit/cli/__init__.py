@@ -1,0 +1,63 @@
+"""The ``lapkit`` command line: a thin layer over the library.
+
+Every command turns a :class:`~lapkit.errors.LapkitError` into one line on stderr and exit
+code 2; tracebacks are for bugs only.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+from lapkit import __version__
+from lapkit.cli.track_cmd import app as track_app
+from lapkit.cli.vehicle_cmd import app as vehicle_app
+from lapkit.errors import LapkitError
+
+app = typer.Typer(
+    name="lapkit",
+    help="Offline reproduction of an adaptive NMPC + UKF friction estimator for cars driven at "
+    "the limits of handling: tracks, vehicle model, and (soon) logs, references and replays.",
+    no_args_is_help=True,
+    rich_markup_mode="rich",
+    pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+app.add_typer(track_app, name="track")
+app.add_typer(vehicle_app, name="vehicle")
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"lapkit {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                 help="Print the version and exit."),
+) -> None:
+    """lapkit command line."""
+
+
+def main() -> None:
+    """Console-script entry point."""
+    try:
+        app(standalone_mode=False)
+    except LapkitError as err:
+        typer.secho(f"error: {err}", fg=typer.colors.RED, err=True)
+        sys.exit(2)
+    except typer.Exit as err:
+        sys.exit(err.exit_code)
+    except typer.Abort:
+        typer.echo("aborted", err=True)
+        sys.exit(130)
+    except Exception as err:  # click usage errors arrive here with standalone_mode=False
+        import click
+
+        if isinstance(err, click.ClickException):
+            err.show()
+            sys.exit(err.exit_code)
+        raise
