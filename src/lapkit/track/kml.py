@@ -1,0 +1,111 @@
+"""Read KML ``LineString`` traces into numpy arrays.
+
+Only the geometry is read: every ``<LineString><coordinates>`` element of the file becomes one
+segment, in document order, as arrays of longitude, latitude (degrees) and altitude (m; 0 when a
+tuple has only lon,lat). No ``Track`` object is involved, so the track builders and tests can use
+it directly.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lapkit.errors import TrackError
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class KmlSegment:
+    """One KML ``LineString``: ``name`` is the enclosing Placemark's name (or "")."""
+
+    lon_deg: FloatArray
+    lat_deg: FloatArray
+    alt_m: FloatArray
+    name: str = ""
+
+    def __len__(self) -> int:
+        return int(self.lon_deg.size)
+
+
+def _local(tag: str) -> str:
+    """Tag name without the XML namespace."""
+    return tag.rsplit("}", 1)[-1]
+
+
+def _parse_coordinates(text: str, path: Path, index: int) -> tuple[FloatArray, ...]:
+    rows: list[tuple[float, float, float]] = []
+    for k, tup in enumerate(text.split()):
+        parts = tup.split(",")
+        if len(parts) not in (2, 3):
+            raise TrackError(
+                f"LineString {index}: coordinate tuple {k} {tup!r} is not lon,lat[,alt]",
+                source=path,
+            )
+        try:
+            vals = [float(p) for p in parts]
+        except ValueError:
+            raise TrackError(
+                f"LineString {index}: coordinate tuple {k} {tup!r} is not numeric", source=path
+            ) from None
+        if len(vals) == 2:
+            vals.append(0.0)
+        lon, lat, alt = vals
+        if not (-180.0 <= lon <= 180.0 and -90.0 <= lat <= 90.0 and np.isfinite(alt)):
+            raise TrackError(
+                f"LineString {index}: coordinate tuple {k} {tup!r} is out of range", source=path
+            )
+        rows.append((lon, lat, alt))
+    if not rows:
+        raise TrackError(f"LineString {index} has no coordinates", source=path)
+    arr = np.asarray(rows, dtype=float)
+    return arr[:, 0].copy(), arr[:, 1].copy(), arr[:, 2].copy()
+
+
+def read_kml_linestrings(path: str | Path) -> list[KmlSegment]:
+    """Every ``LineString`` of a KML file as a :class:`KmlSegment`, in document order.
+
+    Raises :class:`~lapkit.errors.TrackError` (naming the file) when the file is missing, not
+    XML, has no ``LineString`` or has malformed coordinates.
+    """
+    p = Path(path)
+    try:
+        root = ET.parse(p).getroot()
+    except FileNotFoundError:
+        raise TrackError("no such KML file", source=p) from None
+    except (ET.ParseError, OSError, UnicodeDecodeError) as exc:
+        raise TrackError(f"not a readable KML/XML file ({exc})", source=p) from None
+
+    segments: list[KmlSegment] = []
+
+    def walk(elem: ET.Element, name: str) -> None:
+        tag = _local(elem.tag)
+        if tag == "Placemark":
+            for child in elem:
+                if _local(child.tag) == "name" and child.text:
+                    name = child.text.strip()
+                    break
+        if tag == "LineString":
+            coords = [c for c in elem if _local(c.tag) == "coordinates"]
+            if not coords or not (coords[0].text or "").strip():
+                raise TrackError(f"LineString {len(segments)} has no coordinates", source=p)
+            lon, lat, alt = _parse_coordinates(coords[0].text or "", p, len(segments))
+            segments.append(KmlSegment(lon, lat, alt, name))
+            return
+        for child in elem:
+            walk(child, name)
+
+    walk(root, "")
+    if not segments:
+        raise TrackError("contains no LineString coordinates", source=p)
+    return segments
+
+
+def read_kml_arrays(path: str | Path) -> list[tuple[FloatArray, FloatArray, FloatArray]]:
+    """Like :func:`read_kml_linestrings` but as plain ``(lon_deg, lat_deg, alt_m)`` tuples."""
+    return [(s.lon_deg, s.lat_deg, s.alt_m) for s in read_kml_linestrings(path)]
