@@ -43,13 +43,13 @@ def track_figure(track):
     lines.set_clim(-limit, limit)
     ax_map.add_collection(lines)
     fig.colorbar(lines, ax=ax_map, shrink=0.6, label="curvature κ [1/m] (+ left)")
-    sf_l, sf_r = track.to_xy(np.array([0.0]), np.array([track.width_left_m[0]])), track.to_xy(
-        np.array([0.0]), np.array([-track.width_right_m[0]]))
-    ax_map.plot([sf_l[0][0], sf_r[0][0]], [sf_l[1][0], sf_r[1][0]], "k-", lw=3,
-                label="start/finish")
-    ax_map.annotate("", xy=track.to_xy(np.array([40.0]), np.array([0.0])),
-                    xytext=(track.x_m[0], track.y_m[0]),
-                    arrowprops={"arrowstyle": "->", "lw": 1.5})
+    line_x, line_y = track.to_xy(np.zeros(2), np.array([track.width_left_m[0],
+                                                        -track.width_right_m[0]]))
+    ax_map.plot(line_x, line_y, "k-", lw=3, label="start/finish")
+    ahead_x, ahead_y = track.to_xy(np.array([min(60.0, 0.05 * track.length_m)]), np.zeros(1))
+    ax_map.annotate("", xy=(float(ahead_x[0]), float(ahead_y[0])),
+                    xytext=(float(track.x_m[0]), float(track.y_m[0])),
+                    arrowprops={"arrowstyle": "->", "lw": 1.5}, annotation_clip=False)
     ax_map.set_aspect("equal")
     ax_map.set_xlabel("x east [m]")
     ax_map.set_ylabel("y north [m]")
