@@ -28,18 +28,21 @@ def wrap_angle(a: FloatArray | float) -> FloatArray:
 def clean_indices(xy: FloatArray, *, closed: bool, min_step: float) -> NDArray[np.intp]:
     """Indices of the points to keep from a raw polyline.
 
-    Drops every point closer than ``min_step`` (horizontal distance) to the previously kept one
-    (this removes duplicated rows and sub-centimetre GPS jitter that would otherwise make the
-    polyline double back), and for a closed lap drops the tail that runs back over the start
+    Drops exact repeats of an earlier point, then every point closer than ``min_step``
+    (horizontal distance) to the previously kept one (this removes duplicated rows and
+    sub-centimetre GPS jitter that would otherwise make the polyline double back), and for a
+    closed lap drops the tail that runs back over the start
     (the first point, or a point that is the first one repeated).
     """
-    n = len(xy)
-    keep = [0]
-    last = xy[0]
-    for i in range(1, n):
+    # exact repeats of an earlier point (duplicated rows, a trace going back over itself)
+    _, first = np.unique(xy, axis=0, return_index=True)
+    order = np.sort(first)
+    keep = [int(order[0])]
+    last = xy[order[0]]
+    for i in order[1:]:
         p = xy[i]
         if (p[0] - last[0]) ** 2 + (p[1] - last[1]) ** 2 >= min_step * min_step:
-            keep.append(i)
+            keep.append(int(i))
             last = p
     idx = np.asarray(keep, dtype=np.intp)
     if closed and len(idx) > 3:
@@ -101,7 +104,8 @@ def resample_linear(xy: FloatArray, closed: bool, step: float) -> tuple[FloatArr
 def smooth(
     values: FloatArray, sigma_samples: float, closed: bool, *, twice: bool = False
 ) -> FloatArray:
-    """Gaussian filter along the first axis: periodic (``wrap``) for a lap, ``nearest`` if open.
+    """Gaussian filter along the first axis: periodic (``wrap``) for a lap; for an open track
+    the ends are padded by point reflection (linear trends are preserved).
 
     ``twice=True`` applies Tukey's "twicing", ``2 G v - G G v``: a sharper low-pass whose
     response to a slowly varying signal is ``1 - (1 - g)^2`` instead of ``g``. On a circle of
@@ -109,13 +113,29 @@ def smooth(
     (0.8 % at R = 15 m, σ = 2 m); twicing makes that error squared (~1e-4 %).
     """
     v = np.asarray(values, dtype=float)
-    if sigma_samples <= 0.0:
+    if sigma_samples <= 0.0 or len(v) < 2:
         return np.array(v, copy=True)
-    mode = "wrap" if closed else "nearest"
-    g = gaussian_filter1d(v, sigma_samples, axis=0, mode=mode, truncate=4.0)
+    if closed:
+
+        def filt(a: FloatArray) -> FloatArray:
+            return gaussian_filter1d(a, sigma_samples, axis=0, mode="wrap", truncate=4.0)
+    else:
+        # Open ends: pad by point reflection (2 v[0] - v[k]) so that straight lines and
+        # constant slopes run through the ends unchanged (plain 'nearest' padding would
+        # flatten a ramp near the ends), then 'nearest' beyond the padding.
+        pad = min(int(4.0 * sigma_samples) + 1, len(v) - 1)
+
+        def filt(a: FloatArray) -> FloatArray:
+            head = 2.0 * a[:1] - a[pad:0:-1]
+            tail = 2.0 * a[-1:] - a[-2 : -pad - 2 : -1]
+            ap = np.concatenate([head, a, tail], axis=0)
+            out = gaussian_filter1d(ap, sigma_samples, axis=0, mode="nearest", truncate=4.0)
+            return out[pad : pad + len(a)]
+
+    g = filt(v)
     if not twice:
         return g
-    return g + gaussian_filter1d(v - g, sigma_samples, axis=0, mode=mode, truncate=4.0)
+    return g + filt(v - g)
 
 
 def resample_spline(xy: FloatArray, closed: bool, step: float) -> FloatArray:

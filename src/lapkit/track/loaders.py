@@ -97,10 +97,10 @@ def detect_format(path: Path, cols: list[str]) -> str:
     if path.suffix.lower() in (".kml", ".kmz"):
         return "kml"
     cset = set(cols)
-    if all(c in cset for c in _BOUND_COLS):
-        return "bounds3d"
-    if all(c in cset for c in _CENTRE_REQUIRED):
-        if cset <= set(_CENTRE_REQUIRED) and len(cols) == 4:
+    if any(c in cset for c in _BOUND_COLS):
+        return "bounds3d"  # missing boundary columns are reported by the reader
+    if "x_m" in cset or "y_m" in cset:
+        if cset == set(_CENTRE_REQUIRED) and len(cols) == 4:
             return "tumftm"
         return "centreline"
     raise TrackError(
@@ -298,7 +298,7 @@ def write_native_csv(track: Track, path: str | Path, *, force: bool = False) -> 
         [track.x_m, track.y_m, track.z_m, track.width_right_m, track.width_left_m, track.bank_rad]
     )
     buf = io.StringIO()
-    np.savetxt(buf, arr, delimiter=",", fmt="%.6f")
+    np.savetxt(buf, arr, delimiter=",", fmt="%.9f")
     with atomic_path(target, force=force) as tmp:
         tmp.write_text("\n".join(lines) + "\n" + buf.getvalue(), encoding="utf-8")
     return target

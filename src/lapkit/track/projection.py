@@ -41,7 +41,8 @@ class CentrelineProjector:
     # ------------------------------------------------------------------ helpers
     def wrap(self, s: FloatArray) -> FloatArray:
         if self.closed:
-            return np.mod(s, self.length)
+            w = np.mod(s, self.length)
+            return np.where(w >= self.length, 0.0, w)  # mod(-1e-17, L) rounds to L
         return np.clip(s, 0.0, self.length)
 
     def _chord_foot(self, p: FloatArray, idx: NDArray[np.intp]) -> FloatArray:

@@ -387,6 +387,9 @@ class Track:
             f"n_points={self.n_points})"
         )
 
+    def _repr_pretty_(self, p: Any, cycle: bool) -> None:  # IPython / hypothesis printers
+        p.text(repr(self))
+
     # ------------------------------------------------------------------ interpolation
     def _xy_spline(self) -> CubicSpline:
         cs = self._cache.get("xy")
@@ -421,7 +424,8 @@ class Track:
         """``s`` modulo the lap length (closed) or clipped to ``[0, length]`` (open)."""
         s = np.asarray(s, dtype=float)
         if self.closed:
-            return np.mod(s, self.length_m)
+            w = np.mod(s, self.length_m)
+            return np.where(w >= self.length_m, 0.0, w)  # mod(-1e-17, L) rounds to L
         return np.clip(s, 0.0, self.length_m)
 
     def interp(self, field_name: str, s: ArrayLike) -> FloatArray:
