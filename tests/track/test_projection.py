@@ -157,7 +157,7 @@ def test_sequential_keeps_s_continuous_on_parallel_straights():
 
 
 def test_project_shapes_and_nan(ellipse):
-    s, e, _ = ellipse.project(150.0, 0.0)  # the start point
+    s, e, _ = ellipse.project(ellipse.x_m[0], ellipse.y_m[0])  # the start point
     assert np.shape(s) == () and np.shape(e) == ()
     assert min(float(s), ellipse.length_m - float(s)) < 1e-6 and abs(float(e)) < 1e-6
     s, _e, _ = ellipse.project(np.zeros((3, 4)) + 150.0, np.zeros((3, 4)))
