@@ -275,7 +275,8 @@ def bridge_gap(center: FloatArray, outside: Trace) -> tuple[FloatArray, dict[str
     The outside-trace points between its nearest points to the centre trace's last and first
     points are shifted laterally by an offset blended linearly (in arc length) from the centre
     end's offset to the centre start's offset, so the bridge joins both ends and follows the
-    corner instead of cutting the infield. Returns the bridge points (excluding both ends).
+    corner instead of cutting the infield. Returns the bridge points (excluding both ends) as
+    ``(m, 3)`` x, y and the outside trace's z.
     """
     end, start = center[-1], center[0]
     O = outside.xyz[:, :2]
@@ -314,7 +315,8 @@ def bridge_gap(center: FloatArray, outside: Trace) -> tuple[FloatArray, dict[str
         "bridge_outside_index_from": float(a),
         "bridge_outside_index_to": float(b),
     }
-    return shifted[1:-1], info
+    z = outside.xyz[a : b + 1, 2]
+    return np.column_stack([shifted, z])[1:-1], info
 
 
 def select_on_lap(C: FloatArray, traces: dict[str, Trace]) -> dict[str, NDArray[np.bool_]]:
@@ -475,14 +477,18 @@ def build_thunderhill_west(kml_dir: str | Path) -> CentrelineData:
         raise TrackError("centre trace must be one continuous lap", source=KML_FILES["center"])
     P = center.xyz[:, :2]
     bridge, bridge_info = bridge_gap(P, traces["outside"])
-    ring = np.vstack([P, bridge])
+    ring = np.vstack([P, bridge[:, :2]])
     C = _smooth_closed(ring, XY_SIGMA_M, SPACING_M)
     ref0 = C
     masks = select_on_lap(C, traces)
+    # The bridge continues the centre trace across the gap for the edge envelope (not for z),
+    # so the envelope does not jump where the centre trace starts and ends.
+    edge_traces = {**traces, "bridge": Trace("bridge", bridge, np.zeros(len(bridge), int))}
+    edge_masks = {**masks, "bridge": np.ones(len(bridge), bool)}
 
     mid_history = []
     for _ in range(MIDLINE_ITERATIONS):
-        ed = derive_edges(C, traces, masks)
+        ed = derive_edges(C, edge_traces, edge_masks)
         mid = 0.5 * (ed["left"] + ed["right"])
         mid_history.append(float(np.max(np.abs(mid))))
         N = _left_normals(_tangents_closed(C))
@@ -491,7 +497,7 @@ def build_thunderhill_west(kml_dir: str | Path) -> CentrelineData:
     # Start at the projection of the centre trace's first point (the start/finish line).
     s0, _, _ = project_closed(C, P[:1])
     C = _smooth_closed(C, 0.0, SPACING_M, s0=float(s0[0]))
-    ed = derive_edges(C, traces, masks)
+    ed = derive_edges(C, edge_traces, edge_masks)
     n = C.shape[0]
     length = float(_closed_arclength(C)[-1])
     ds = length / n
@@ -531,6 +537,7 @@ def build_thunderhill_west(kml_dir: str | Path) -> CentrelineData:
     diagnostics: dict[str, object] = {
         **bridge_info,
         "traces": traces,
+        "bridge": bridge,
         "masks": masks,
         "reference0": ref0,
         "z_raw": z_raw,
@@ -618,7 +625,7 @@ def plot_build(data: CentrelineData, path: str | Path, *, force: bool = False) -
     N = _left_normals(_tangents_closed(C))
     left = C + data.width_left[:, None] * N
     right = C - data.width_right[:, None] * N
-    colours = {"center": "0.2", "inside": "tab:blue", "outside": "tab:red"}
+    colours = {"center": "0.2", "inside": "tab:blue", "outside": "tab:red", "bridge": "tab:orange"}
     s, kappa, theta = curvature_and_grade(data)
 
     fig = plt.figure(figsize=(16, 17))
@@ -644,6 +651,15 @@ def plot_build(data: CentrelineData, path: str | Path, *, force: bool = False) -
                 ms=1.2,
                 label=f"{key} trace (kept)" if ax is ax_map else None,
             )
+        br = np.asarray(dg["bridge"])
+        ax.plot(
+            br[:, 0],
+            br[:, 1],
+            "--",
+            color=colours["bridge"],
+            lw=1,
+            label="gap bridge (shifted outside trace)" if ax is ax_map else None,
+        )
         closed = np.vstack([C, C[:1]])
         ax.plot(closed[:, 0], closed[:, 1], "g-", lw=1.2, label="built centreline")
         for E in (left, right):
