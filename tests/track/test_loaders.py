@@ -310,3 +310,23 @@ def test_lvms_bank():
     assert np.mean(t.bank_rad[corner]) < np.radians(-15) < np.mean(t.bank_rad[straight])
     assert np.all(t.bank_rad < 0)
     spike_free(t)
+
+
+def test_format_option(tmp_path):
+    x, y, _ = circle_rows()
+    lines = ["x_m,y_m,z_m,w_tr_right_m,w_tr_left_m,banking_rad"]
+    lines += [f"{a},{b},0,4,4,0" for a, b in zip(x, y, strict=True)]
+    p = write(tmp_path / "ring.csv", "\n".join(lines) + "\n")
+    for fmt in ("native", "banking", "centreline"):
+        assert load_track_file(p, fmt=fmt).length_m == pytest.approx(2 * math.pi * 80, rel=1e-4)
+    with pytest.raises(TrackError, match=r"ring\.csv.*unknown track format 'gpx'"):
+        load_track_file(p, fmt="gpx")
+
+
+def test_thunderhill_west_if_shipped():
+    if not (DATA_DIR / "thunderhill_west.csv").is_file():
+        pytest.skip("thunderhill_west.csv not built yet")
+    t = load_track("thunderhill_west")
+    assert t.closed and 2300 < t.length_m < 2800
+    assert t.metadata.get("origin_lat_deg") is not None
+    spike_free(t)

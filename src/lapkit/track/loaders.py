@@ -31,6 +31,15 @@ from lapkit.fileio import atomic_path
 from lapkit.track.track import Track
 
 FORMATS = ("tumftm", "centreline", "bounds3d", "kml")
+#: Other accepted spellings of ``fmt``.
+FORMAT_ALIASES = {
+    "native": "centreline",
+    "lapkit": "centreline",
+    "banking": "centreline",
+    "centerline": "centreline",
+    "bounds": "bounds3d",
+    "3d": "bounds3d",
+}
 
 _CENTRE_REQUIRED = ("x_m", "y_m", "w_tr_right_m", "w_tr_left_m")
 _BOUND_COLS = tuple(f"{side}_bound_{c}" for side in ("left", "right") for c in ("x", "y", "z"))
@@ -246,8 +255,11 @@ def load_track_file(
     builder and override ``# key=value`` metadata.
     """
     p = Path(path).expanduser()
-    if fmt is not None and fmt not in FORMATS:
-        raise TrackError(f"unknown track format {fmt!r}; use one of {', '.join(FORMATS)}", source=p)
+    if fmt is not None:
+        fmt = FORMAT_ALIASES.get(fmt.lower(), fmt.lower())
+        if fmt not in FORMATS:
+            known = ", ".join((*FORMATS, *FORMAT_ALIASES))
+            raise TrackError(f"unknown track format {fmt!r}; use one of {known}", source=p)
     if not p.is_file():
         raise TrackError("no such track file", source=p)
     if fmt == "kml" or (fmt is None and p.suffix.lower() in (".kml", ".kmz")):
