@@ -88,12 +88,15 @@ def import_cmd(
     output: Path = typer.Option(None, "-o", "--output",
                                 help="Write a lapkit track CSV here instead of the user "
                                      "track directory."),
+    width: float = typer.Option(None, "--width",
+                                help="Total width in m for a KML centre line (default 10)."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing track."),
 ) -> None:
     """Convert a track file to lapkit's format and save it (then usable by name)."""
     from lapkit.track import import_track, save_user_track
 
-    track = import_track(path, fmt=fmt, name=name)
+    build = {} if width is None else {"width_m": width}
+    track = import_track(path, fmt=fmt, name=name, **build)
     if output is not None:
         track.save_csv(output, force=force)
         where = output

@@ -109,3 +109,40 @@ def read_kml_linestrings(path: str | Path) -> list[KmlSegment]:
 def read_kml_arrays(path: str | Path) -> list[tuple[FloatArray, FloatArray, FloatArray]]:
     """Like :func:`read_kml_linestrings` but as plain ``(lon_deg, lat_deg, alt_m)`` tuples."""
     return [(s.lon_deg, s.lat_deg, s.alt_m) for s in read_kml_linestrings(path)]
+
+
+#: Total width given to a track imported from a single KML centre line, m.
+DEFAULT_KML_WIDTH_M = 10.0
+
+
+def load_kml_track(path: str | Path, name: str | None = None, *,
+                   width_m: float = DEFAULT_KML_WIDTH_M, closed: bool | None = None,
+                   **build):
+    """A :class:`~lapkit.track.Track` from the longest ``LineString`` of a KML file.
+
+    The line is taken as the centreline (lon, lat, alt → local ENU about its first point) with
+    a constant total width ``width_m`` (a KML trace carries none). ``closed`` defaults to
+    whether the ends are within 100 m of each other; the gap is closed by the periodic spline.
+    Tracks with edge traces (like Thunderhill West) need their own builder.
+    """
+    from lapkit.track.geodesy import geodetic_to_enu
+    from lapkit.track.track import Track
+
+    p = Path(path)
+    if not width_m > 0:
+        raise TrackError(f"width must be > 0 m, got {width_m}", source=p)
+    segment = max(read_kml_linestrings(p), key=len)
+    if len(segment) < 10:
+        raise TrackError(f"longest LineString has only {len(segment)} points (need >= 10)",
+                         source=p)
+    lat0, lon0, alt0 = (float(segment.lat_deg[0]), float(segment.lon_deg[0]),
+                        float(segment.alt_m[0]))
+    x, y, z = geodetic_to_enu(segment.lat_deg, segment.lon_deg, segment.alt_m, lat0, lon0, alt0)
+    if closed is None:
+        closed = bool(np.hypot(x[-1] - x[0], y[-1] - y[0]) < 100.0)
+    half = np.full(len(x), 0.5 * width_m)
+    metadata = {"source": str(p), "origin_lat_deg": lat0, "origin_lon_deg": lon0,
+                "origin_alt_m": alt0,
+                "width_note": f"constant {width_m:g} m (KML centre line has no widths)"}
+    return Track.from_centreline(name or p.stem, x, y, half, half, z=z, closed=closed,
+                                 metadata=metadata, source=str(p), **build)

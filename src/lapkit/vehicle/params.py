@@ -44,6 +44,7 @@ class Chassis:
     track_width_front_m: float = _param(doc="front track width (tread), m")
     track_width_rear_m: float = _param(doc="rear track width (tread), m")
     yaw_inertia_kgm2: float = _param(doc="I_z, kg m^2")
+    body_width_m: float = _param(doc="overall body width (track-bound margin is half), m")
 
     @property
     def wheelbase_m(self) -> float:
