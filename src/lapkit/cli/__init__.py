@@ -11,6 +11,7 @@ import sys
 import typer
 
 from lapkit import __version__
+from lapkit.cli.reference_cmd import reference
 from lapkit.cli.track_cmd import app as track_app
 from lapkit.cli.vehicle_cmd import app as vehicle_app
 from lapkit.errors import LapkitError
@@ -26,6 +27,7 @@ app = typer.Typer(
 )
 app.add_typer(track_app, name="track")
 app.add_typer(vehicle_app, name="vehicle")
+app.command("reference")(reference)
 
 
 def _version(value: bool) -> None:

@@ -1,0 +1,1 @@
+"""Transcription pieces shared by the reference OCP and the online NMPC."""
