@@ -174,7 +174,10 @@ def build_functions(model: VehicleModel, settings: UkfSettings, n_sub: int) -> U
     upd_fn = ca.Function("ukf_update", [b], [ca.vertcat(xu, ca.vec(Pu))])
 
     xs, Ps = update(xp, Pp, r_var, z, mask)
-    step_fn = ca.Function("ukf_step", [a], [ca.vertcat(xs, ca.vec(Ps), dfzp)])
+    opts = {}
+    if settings.jit:
+        opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"]}}
+    step_fn = ca.Function("ukf_step", [a], [ca.vertcat(xs, ca.vec(Ps), dfzp)], opts)
     return UkfFunctions(n_sub, rk4, pred_fn, upd_fn, step_fn)
 
 

@@ -215,7 +215,8 @@ class FrictionUKF:
         return np.where(mask > 0, z, 0.0), mask
 
     def _accept(self, out: np.ndarray, n_mem: int) -> bool:
-        if np.all(np.isfinite(out[:n_mem])):
+        total = float(out[:n_mem].sum())
+        if total - total == 0.0:  # every entry finite (NaN/inf propagate into the sum)
             return True
         self.n_fallbacks += 1
         return False
@@ -291,8 +292,11 @@ class FrictionUKF:
         if self._accept(out, N_MEM):
             self._mem[:] = out
             return
-        # Fallback: repair the covariance, redo predict and update separately; a part that is
-        # still not finite is skipped (the state is held) instead of poisoning the filter.
+        self._fallback(w, dt, z, mask)
+
+    def _fallback(self, w: np.ndarray, dt: float, z: np.ndarray, mask: np.ndarray) -> None:
+        # Repair the covariance, redo predict and update separately; a part that is still not
+        # finite is skipped (the state is held) instead of poisoning the filter.
         self._repair()
         self.predict(w, dt)
         self.update(np.where(mask > 0, z, np.nan))
@@ -341,23 +345,50 @@ class FrictionUKF:
             friction_variance=friction_variance,
         )
         n = t.size
-        states, var = np.empty((n, NZ)), np.empty((n, NZ))
-        dfz, n_used = np.empty(n), np.zeros(n, dtype=int)
         masks = np.isfinite(Z)
-        Zc = np.where(masks, Z, 0.0)
-        masks_f = masks.astype(float)
-        diag = np.arange(NZ) * (NZ + 1) + NZ
-        states[0], var[0], dfz[0] = self._mem[:NZ], self._mem[diag], self._mem[N_MEM - 1]
-        n_used[0] = NY
-        fallbacks0 = self.n_fallbacks
         dts = np.diff(t)
         Ws = 0.5 * (W[:-1] + W[1:]) if self.settings.input_hold == "mean" else W[:-1]
+        # Everything but the filter memory, per step, in the packed layout of the fused step.
+        rest = np.column_stack(
+            [
+                Ws,
+                dts,
+                np.broadcast_to(self._q, (n - 1, NZ)),
+                np.broadcast_to(self._r_var, (n - 1, NY)),
+                np.where(masks, Z, 0.0)[1:],
+                masks[1:].astype(float),
+            ]
+        )
+        mem = np.empty((n, N_MEM))
+        mem[0] = self._mem
+        fallbacks0 = self.n_fallbacks
+        current = None
         for k in range(1, n):
-            self._step_packed(Ws[k - 1], dts[k - 1], Zc[k], masks_f[k])
-            states[k], var[k], dfz[k] = self._mem[:NZ], self._mem[diag], self._mem[N_MEM - 1]
-            n_used[k] = int(masks[k].sum())
+            n_sub = self.n_substeps(dts[k - 1])
+            if n_sub != current:
+                stp, current = self._entry(dts[k - 1])[3], n_sub
+                arg, res, ev = stp.arg, stp.res, stp._eval
+            arg[:N_MEM] = self._mem
+            arg[N_MEM:] = rest[k - 1]
+            ev()
+            total = float(res.sum())
+            if total - total == 0.0:  # all finite
+                self._mem[:] = res
+            else:
+                self.n_fallbacks += 1
+                r = rest[k - 1]
+                self._fallback(r[:NW], float(r[NW]), r[NW + 1 + NZ + NY :][:NY], r[-NY:])
+            mem[k] = self._mem
+        diag = np.arange(NZ) * (NZ + 1) + NZ
+        n_used = masks.sum(axis=1)
+        n_used[0] = NY
         return UkfEstimates(
-            t, states, np.sqrt(np.maximum(var, 0.0)), dfz, n_used, self.n_fallbacks - fallbacks0
+            t,
+            mem[:, :NZ].copy(),
+            np.sqrt(np.maximum(mem[:, diag], 0.0)),
+            mem[:, N_MEM - 1].copy(),
+            n_used,
+            self.n_fallbacks - fallbacks0,
         )
 
 

@@ -70,14 +70,18 @@ class UkfSettings:
     friction_bounds: tuple[float, float] = (0.3, 1.6)
     #: Nominal UKF rate, Hz (paper: 62.5); the default step of ``predict``/``step`` is 1/rate.
     rate_hz: float = 62.5
-    #: Longest RK4 sub-step, s; a step of length dt uses ceil(dt / max_substep_s) sub-steps.
-    max_substep_s: float = 0.01
+    #: Longest RK4 sub-step, s; a step of length dt uses ceil(dt / max_substep_s) sub-steps
+    #: (one at 62.5 Hz: its error is < 1e-3 of the process noise per step, docs/ukf.md).
+    max_substep_s: float = 0.02
     #: Relative pivot floor of the Cholesky factorisation (modified Cholesky), -.
     cholesky_floor: float = 1.0e-12
     #: Inputs over a step: "mean" of the samples logged at its two ends (default; a
     #: first-order hold to second order, causal because the end sample arrives with the
     #: measurement), or "zoh" (the start sample only).
     input_hold: str = "mean"
+    #: Compile the fused step to C with CasADi's "shell" JIT (needs a C compiler; ~1-2 s
+    #: build, ~4x faster step). False: CasADi's SX virtual machine.
+    jit: bool = False
     #: Model switches (paper comparisons): brake yaw moment τ_bb, longitudinal load transfer.
     tau_bb_on: bool = True
     load_transfer_on: bool = True
