@@ -330,3 +330,42 @@ def friction_drop(
         return high + (low - high) * w
 
     return mu
+
+
+def convergence_time(
+    run: SyntheticRun,
+    mu_front_est: np.ndarray,
+    mu_rear_est: np.ndarray,
+    *,
+    tol: float = 0.03,
+    threshold: float = 0.8,
+) -> tuple[float, float]:
+    """``(cornering seconds, seconds)`` until both estimates enter and stay within ``tol`` of
+    the truth for the rest of the run. Cornering seconds count only samples where an axle uses
+    ≥ ``threshold`` of its friction. ``inf`` if they never settle."""
+    t = run.log["t_s"]
+    err = np.maximum(
+        np.abs(mu_front_est - run.truth["mu_front"]), np.abs(mu_rear_est - run.truth["mu_rear"])
+    )
+    outside = np.flatnonzero(err > tol)
+    if outside.size == 0:
+        return 0.0, 0.0
+    k = outside[-1] + 1
+    if k >= t.size:
+        return math.inf, math.inf
+    dt = np.diff(t, prepend=t[0])
+    corner = float(np.sum(dt[: k + 1][run.cornering_mask(threshold)[: k + 1]]))
+    return corner, float(t[k] - t[0])
+
+
+def step_lag(run: SyntheticRun, estimate: np.ndarray, truth: np.ndarray, *, start: int) -> float:
+    """Seconds from sample ``start`` (a step of ``truth``) until ``estimate`` first crosses the
+    midpoint between the truth before and after the step (the 50 % rise time)."""
+    before, after = truth[max(start - 1, 0)], truth[min(start + 1, truth.size - 1)]
+    mid = 0.5 * (before + after)
+    sign = np.sign(after - before)
+    crossed = np.flatnonzero(sign * (estimate[start:] - mid) >= 0)
+    if crossed.size == 0:
+        return math.inf
+    t = run.log["t_s"]
+    return float(t[start + crossed[0]] - t[start])
