@@ -13,15 +13,21 @@ from lapkit.ukf.settings import (
     UkfError,
     UkfSettings,
 )
+from lapkit.ukf.tune import TuneResult, TuneSettings, TuningRun, tune, tuning_cost
 
 __all__ = [
     "MEASUREMENT_NAMES",
     "UKF_INPUT_NAMES",
     "UKF_STATE_NAMES",
     "FrictionUKF",
+    "TuneResult",
+    "TuneSettings",
+    "TuningRun",
     "UkfError",
     "UkfEstimates",
     "UkfSettings",
     "log_arrays",
     "repair_covariance",
+    "tune",
+    "tuning_cost",
 ]

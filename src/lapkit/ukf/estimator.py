@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -125,6 +126,17 @@ class FrictionUKF:
         self._mem = np.zeros(N_MEM)
         self.n_fallbacks = 0
         self.reset(0.0, 1.0, 0.0, float(tyres.mu_front), float(tyres.mu_rear))
+
+    def retune(self, process_noise_psd=None, initial_friction_variance=None) -> None:
+        """Change Q and/or the initial friction variance (inputs of the compiled step: no
+        rebuild). Used by :func:`lapkit.ukf.tune.tune`."""
+        changes = {}
+        if process_noise_psd is not None:
+            changes["process_noise_psd"] = tuple(float(v) for v in process_noise_psd)
+        if initial_friction_variance is not None:
+            changes["initial_friction_variance"] = float(initial_friction_variance)
+        self.settings = dataclasses.replace(self.settings, **changes)
+        self._q = np.asarray(self.settings.process_noise_psd, dtype=float)
 
     # -- state ------------------------------------------------------------------------------
     def reset(
