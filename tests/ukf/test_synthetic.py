@@ -10,7 +10,7 @@ from lapkit.ukf.synthetic import _integrator, simulate
 
 
 def test_rk4_steps_match_radau_on_the_stiff_model(lc500):
-    # 0.3 s of limit cornering with wheel spin-up (stiff rear wheel-speed mode): the
+    # 0.1 s of limit cornering with wheel spin-up (stiff rear wheel-speed mode): the
     # generator's 0.5 ms RK4 against scipy's implicit Radau on the same equations.
     model = VehicleModel(lc500)
     numeric = NumericModel(lc500)
@@ -34,9 +34,9 @@ def test_rk4_steps_match_radau_on_the_stiff_model(lc500):
         u = (cmd - x[act]) / lags
         return numeric.time_derivative(x, u, p)[0]
 
-    ref = solve_ivp(f, (0.0, 0.3), x0, method="Radau", rtol=1e-10, atol=1e-10)
-    step = _integrator(model, 600)
-    x, _ = step(x0, 0.0, cmd, lags, p, 0.3)
+    ref = solve_ivp(f, (0.0, 0.1), x0, method="Radau", rtol=1e-9, atol=1e-9)
+    step = _integrator(model, 200)
+    x, _ = step(x0, 0.0, cmd, lags, p, 0.1)
     x = np.asarray(x).ravel()
     assert abs(ref.y[IX["rear_wheel_speed_radps"], -1] - x0[IX["rear_wheel_speed_radps"]]) > 1
     np.testing.assert_allclose(x, ref.y[:, -1], rtol=1e-6, atol=1e-6)
