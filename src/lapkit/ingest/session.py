@@ -1,0 +1,355 @@
+"""The session table: every log of a session on one time base, in SI, projected on the track.
+
+``ingest(paths, track=...)`` reads the logs, takes navigation from NCOM (or the OxTS driver
+topics), decodes CAN with a DBC, resamples everything onto a uniform grid (default 100 Hz) from
+the first navigation sample, derives local position, body velocities, sideslip and filtered
+accelerations, projects on the track and splits laps. See ``docs/logs.md`` for the schema.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from scipy.signal import butter, sosfiltfilt
+
+from lapkit import __version__
+from lapkit.errors import InputError, OutputExistsError
+from lapkit.fileio import atomic_path
+from lapkit.ingest import laps as lapmod
+from lapkit.ingest.channels import (
+    Series,
+    clean_times,
+    enu_to_body,
+    nav_from_driver,
+    nav_from_ncom,
+    resample,
+)
+from lapkit.ingest.mapping import WHEELS, load_mapping
+from lapkit.logs.dbc import BatchDecoder, load_dbc
+from lapkit.logs.readers import RawLog, read_log
+
+#: Column -> (unit, kind). kind: continuous (interpolated), discrete (previous value), angle
+#: (interpolated unwrapped), derived (computed after resampling).
+SCHEMA: dict[str, tuple[str, str]] = {
+    "t_s": ("s", "time"), "unix_time_s": ("s", "time"),
+    "lat_rad": ("rad", "continuous"), "lon_rad": ("rad", "continuous"),
+    "alt_m": ("m", "continuous"),
+    "x_m": ("m", "derived"), "y_m": ("m", "derived"), "z_m": ("m", "derived"),
+    "ve_mps": ("m/s", "continuous"), "vn_mps": ("m/s", "continuous"),
+    "vu_mps": ("m/s", "continuous"), "speed_mps": ("m/s", "derived"),
+    "vx_mps": ("m/s", "derived"), "vy_mps": ("m/s", "derived"), "vz_mps": ("m/s", "derived"),
+    "sideslip_rad": ("rad", "derived"), "course_rad": ("rad", "derived"),
+    "roll_rad": ("rad", "angle"), "pitch_rad": ("rad", "angle"),
+    "heading_rad": ("rad", "angle"),
+    "roll_rate_radps": ("rad/s", "continuous"), "pitch_rate_radps": ("rad/s", "continuous"),
+    "yaw_rate_radps": ("rad/s", "continuous"),
+    "ax_mps2": ("m/s^2", "continuous"), "ay_mps2": ("m/s^2", "continuous"),
+    "az_mps2": ("m/s^2", "continuous"),
+    "ax_filt_mps2": ("m/s^2", "derived"), "ay_filt_mps2": ("m/s^2", "derived"),
+    "az_filt_mps2": ("m/s^2", "derived"),
+    "nav_status": ("", "discrete"), "num_sats": ("", "discrete"),
+    "pos_acc_m": ("m", "discrete"), "vel_acc_mps": ("m/s", "discrete"),
+    "heading_acc_rad": ("rad", "discrete"),
+    "nav_valid": ("bool", "derived"), "gnss_gap": ("bool", "derived"),
+    "roadwheel_angle_rad": ("rad", "continuous"), "engine_torque_nm": ("N.m", "continuous"),
+    "drive_torque_nm": ("N.m", "continuous"), "engine_speed_radps": ("rad/s", "continuous"),
+    **{f"brake_torque_{w}_nm": ("N.m", "continuous") for w in WHEELS},
+    **{f"wheel_speed_{w}_radps": ("rad/s", "continuous") for w in WHEELS},
+    "gear": ("", "discrete"),
+    "roadwheel_angle_cmd_rad": ("rad", "continuous"),
+    "engine_torque_cmd_nm": ("N.m", "continuous"), "drive_torque_cmd_nm": ("N.m", "continuous"),
+    **{f"brake_torque_{w}_cmd_nm": ("N.m", "continuous") for w in WHEELS},
+    "s_m": ("m", "derived"), "e_m": ("m", "derived"), "dphi_rad": ("rad", "derived"),
+    "s_unwrapped_m": ("m", "derived"), "lap": ("", "derived"),
+    "lap_distance_m": ("m", "derived"),
+}
+
+MIN_SPEED_FOR_SLIP_MPS = 1.0
+TRACK_MARGIN_M = 5.0
+
+
+@dataclass
+class Session:
+    """A session table (``table``), its laps (``laps``) and metadata (``meta``)."""
+
+    table: pd.DataFrame
+    laps: pd.DataFrame
+    meta: dict[str, Any]
+    track: Any = field(repr=False)
+
+    def partial_times(self, turn_from: str | float, turn_to: str | float) -> pd.DataFrame:
+        """Time between two turns (names of the track's list, or arc lengths in m) for every
+        pass, e.g. ``session.partial_times("T2", "T9")``."""
+        a = lapmod.resolve_turn(self.track.name, turn_from)
+        b = lapmod.resolve_turn(self.track.name, turn_to)
+        return lapmod.partial_times(self.table["t_s"].to_numpy(),
+                                    self.table["s_unwrapped_m"].to_numpy(),
+                                    self.track.length_m, a, b)
+
+    def write(self, path: str | Path, *, force: bool = False) -> tuple[Path, Path]:
+        """Parquet table at ``path`` + JSON sidecar beside it (``.json``), both atomic."""
+        target = Path(path)
+        sidecar = target.with_suffix(".json")
+        for p in (target, sidecar):
+            if p.exists() and not force:
+                raise OutputExistsError(f"{p}: exists; pass --force to overwrite")
+        with atomic_path(target, force=force) as tmp:
+            self.table.to_parquet(tmp, engine="pyarrow", index=False)
+        with atomic_path(sidecar, force=force) as tmp:
+            tmp.write_text(json.dumps(_jsonable(self.meta), indent=2))
+        return target, sidecar
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    if isinstance(x, Path):
+        return str(x)
+    return x
+
+
+def _filter(values: np.ndarray, rate_hz: float, cutoff_hz: float) -> np.ndarray:
+    """4th-order Butterworth low-pass applied forward and backward, per finite stretch."""
+    out = np.full(values.shape, np.nan)
+    if cutoff_hz <= 0 or cutoff_hz >= rate_hz / 2:
+        raise InputError(f"cut-off {cutoff_hz} Hz must lie in (0, {rate_hz / 2}) Hz "
+                         "(the Nyquist frequency)", source="--cutoff-hz")
+    sos = butter(4, cutoff_hz, btype="low", fs=rate_hz, output="sos")
+    ok = np.isfinite(values)
+    edges = np.diff(np.concatenate([[0], ok.astype(int), [0]]))
+    starts, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
+    pad = 3 * (2 * len(sos) + 1)
+    for a, b in zip(starts, ends, strict=True):
+        if b - a > pad:
+            out[a:b] = sosfiltfilt(sos, values[a:b])
+    return out
+
+
+def _can_series(logs: list[RawLog], mapping: dict[str, Any], db, meta: dict[str, Any]
+                ) -> dict[str, Series]:
+    t_l, id_l, dlc_l, data_l, err_l = [], [], [], [], []
+    topics = mapping["can"]["topics"]
+    for log in logs:
+        for name in topics:
+            td = log.topics.get(name)
+            if td is None or "id" not in td.columns:
+                continue
+            c = td.columns
+            if "header.stamp.sec" in c:
+                t = c["header.stamp.sec"].astype(float) + c["header.stamp.nanosec"] * 1e-9
+            else:
+                t = td.log_time_ns * 1e-9
+            t_l.append(t)
+            id_l.append(c["id"].astype(np.int64))
+            dlc_l.append(c["dlc"].astype(np.int64))
+            data_l.append(c["data"].reshape(-1, 8))
+            err_l.append(c.get("is_error", np.zeros(t.size, bool)).astype(bool))
+    if not t_l:
+        meta["can"] = {"frames": 0}
+        return {}
+    decoded, stats = BatchDecoder(db).decode(np.concatenate(t_l), np.concatenate(id_l),
+                                             np.concatenate(dlc_l), np.concatenate(data_l),
+                                             is_error=np.concatenate(err_l))
+    known = sum(1 for m in db.messages if m.name in decoded)
+    meta["can"] = {**stats.as_dict(), "messages_decoded": sorted(decoded),
+                   "dbc_messages_seen": known}
+    out: dict[str, Series] = {}
+    discrete = set(mapping["can"].get("discrete", []))
+    scale, offset = mapping["can"].get("scale", {}), mapping["can"].get("offset", {})
+    for channel, ref in mapping["can"]["signals"].items():
+        msg, _, sig = str(ref).partition(".")
+        cols = decoded.get(msg)
+        if cols is None or sig not in cols:
+            continue
+        v = cols[sig] * float(scale.get(channel, 1.0)) + float(offset.get(channel, 0.0))
+        out[channel] = Series(cols["t_s"], v, "discrete" if channel in discrete else "continuous")
+    return out
+
+
+def _topic_summary(logs: list[RawLog]) -> str:
+    names = sorted({f"{t.name} ({t.msgtype}, {t.count})" for lg in logs
+                    for t in lg.topics.values()})
+    return "; ".join(names) or "none"
+
+
+def ingest(
+    paths: Sequence[str | Path],
+    *,
+    track: str | Any,
+    dbc: str | Path | None = None,
+    mapping: str | Path | dict[str, Any] | None = None,
+    rate_hz: float = 100.0,
+    cutoff_hz: float = 9.0,
+    progress: Callable[[int, int], None] | None = None,
+) -> Session:
+    """Read ``paths`` (any mix of supported logs) into one :class:`Session`."""
+    from lapkit.track import load_track
+    from lapkit.track.geodesy import geodetic_to_enu
+
+    if not paths:
+        raise InputError("no log given")
+    if rate_hz <= 0:
+        raise InputError(f"rate must be > 0 Hz, got {rate_hz}", source="--rate")
+    trk = load_track(track) if isinstance(track, str) else track
+    mp = mapping if isinstance(mapping, dict) else load_mapping(mapping)
+    db = load_dbc(dbc)
+    logs = [read_log(p, progress) for p in paths]
+    meta: dict[str, Any] = {
+        "lapkit_version": __version__, "track": trk.name, "track_length_m": trk.length_m,
+        "rate_hz": rate_hz, "cutoff_hz": cutoff_hz,
+        "filter": "4th-order Butterworth low-pass, forward-backward (scipy sosfiltfilt)",
+        "dbc": str(dbc) if dbc is not None else "lapkit_lc500 (shipped)",
+        "sources": [{"path": str(lg.path), "format": lg.format, "bytes": lg.size_bytes,
+                     "sha256": lg.sha256, "messages": lg.message_count,
+                     "topics": {t.name: {"type": t.msgtype, "count": t.count}
+                                for t in lg.topics.values()},
+                     "lost": lg.lost, "stats": lg.stats} for lg in logs],
+        "warnings": [w for lg in logs for w in lg.warnings],
+    }
+    sess = mp["session"]
+    max_gap, max_hold = float(sess["max_gap_s"]), float(sess["max_hold_s"])
+
+    # ---- navigation
+    nav = None
+    if mp["nav"]["source"] in ("auto", "ncom"):
+        nav = nav_from_ncom(logs, list(mp["nav"]["ncom_topics"]))
+    if nav is None and mp["nav"]["source"] in ("auto", "driver"):
+        nav = nav_from_driver(logs, mp["nav"])
+    if nav is None:
+        raise InputError("no navigation data: no NCOM packets and no OxTS driver topics "
+                         f"(NavSatFix/Odometry); topics found: {_topic_summary(logs)}",
+                         source=", ".join(str(p) for p in paths))
+    nav_series, nav_meta = nav
+    meta["nav"] = nav_meta
+    pos = nav_series["lat_rad"]
+    order, rep = clean_times(pos.t, max_gap)
+    time_meta = {"nav_backwards_steps": rep.backwards, "nav_duplicate_stamps": rep.duplicates,
+                 "nav_gaps": [{"from_s": a, "to_s": b, "length_s": b - a} for a, b in rep.gaps]}
+    for name, s in list(nav_series.items()):
+        o, _ = clean_times(s.t, max_gap)
+        nav_series[name] = Series(s.t[o], s.v[o], s.kind)
+    t_nav = pos.t[order]
+    t_nav = t_nav[np.isfinite(t_nav)]
+    if t_nav.size < 2:
+        raise InputError("fewer than two navigation samples", source=str(paths[0]))
+    t0 = float(t_nav[0])
+    grid = t0 + np.arange(0.0, t_nav[-1] - t0 + 0.5 / rate_hz, 1.0 / rate_hz)
+    cols: dict[str, np.ndarray] = {"t_s": grid - t0, "unix_time_s": grid}
+    for name, s in nav_series.items():
+        cols[name] = resample(s, grid, max_hold if s.kind == "discrete" else max_gap)
+
+    # ---- CAN
+    can_series = _can_series(logs, mp, db, meta)
+    for name, s in can_series.items():
+        o, r = clean_times(s.t, max_hold)
+        if r.backwards:
+            time_meta.setdefault("can_backwards_steps", {})[name] = r.backwards
+        cols[name] = resample(Series(s.t[o], s.v[o], s.kind), grid, max_hold)
+    meta["time"] = time_meta
+
+    # ---- JSON topics (controller internals, truth): passed through in the sidecar summary
+    meta["json_topics"] = {t.name: t.count for lg in logs for t in lg.topics.values()
+                           if t.json_rows is not None and t.name in mp["json_topics"]}
+
+    # ---- derived
+    md_ = trk.metadata
+    if "origin_lat_deg" not in md_:
+        raise InputError("track has no geodetic origin; cannot place GNSS positions on it",
+                         source=trk.name)
+    nan = np.full(grid.shape, np.nan)
+    for k in ("lat_rad", "lon_rad"):
+        cols.setdefault(k, nan)
+    x, y, z = geodetic_to_enu(np.degrees(cols["lat_rad"]), np.degrees(cols["lon_rad"]),
+                              cols.get("alt_m", np.zeros(grid.shape)),
+                              md_["origin_lat_deg"], md_["origin_lon_deg"],
+                              md_.get("origin_alt_m", 0.0))
+    cols.update(x_m=x, y_m=y, z_m=z)
+    ve, vn, vu = (cols.get(k, np.full(grid.shape, np.nan)) for k in ("ve_mps", "vn_mps", "vu_mps"))
+    cols["speed_mps"] = np.sqrt(ve**2 + vn**2 + vu**2)
+    roll = cols.get("roll_rad", np.zeros(grid.shape))
+    pitch = cols.get("pitch_rad", np.zeros(grid.shape))
+    yaw = cols.get("heading_rad", np.full(grid.shape, np.nan))
+    vx, vy, vz = enu_to_body(roll, pitch, yaw, ve, vn, vu)
+    cols.update(vx_mps=vx, vy_mps=vy, vz_mps=vz)
+    slip = np.arctan2(vy, vx)
+    cols["sideslip_rad"] = np.where(cols["speed_mps"] > MIN_SPEED_FOR_SLIP_MPS, slip, np.nan)
+    cols["course_rad"] = np.arctan2(vn, ve)
+    for axis in ("ax", "ay", "az"):
+        if f"{axis}_mps2" in cols:
+            cols[f"{axis}_filt_mps2"] = _filter(cols[f"{axis}_mps2"], rate_hz, cutoff_hz)
+    # ---- required channels
+    missing = [c for c in sess["required"]
+               if c not in cols or not np.any(np.isfinite(cols[c]))]
+    if missing:
+        decoded = ", ".join(meta.get("can", {}).get("messages_decoded", [])) or "none"
+        raise InputError(f"required channels missing: {', '.join(missing)}; topics found: "
+                         f"{_topic_summary(logs)}; CAN messages decoded: {decoded}",
+                         source=", ".join(str(p) for p in paths))
+
+    # dropouts: grid points inside a navigation gap longer than max_gap
+    gap = np.zeros(grid.shape, dtype=bool)
+    for a, b in rep.gaps:
+        gap |= (grid > a) & (grid < b)
+    gap |= ~np.isfinite(cols["lat_rad"])
+    cols["gnss_gap"] = gap
+    status = cols.get("nav_status", np.full(grid.shape, 4.0))
+    cols["nav_valid"] = ~gap & (status == 4)
+    meta["gnss_dropouts"] = _runs(grid - t0, gap)
+
+    # ---- track
+    ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(cols["course_rad"])
+    s = np.full(grid.shape, np.nan)
+    e = np.full(grid.shape, np.nan)
+    dphi = np.full(grid.shape, np.nan)
+    if ok.sum() == 0:
+        raise InputError("no valid position to project on the track", source=str(paths[0]))
+    s_ok, e_ok, d_ok = trk.project(x[ok], y[ok], cols["course_rad"][ok], sequential=True)
+    s[ok], e[ok], dphi[ok] = s_ok, e_ok, d_ok
+    wl = trk.interp("width_left_m", s_ok) + TRACK_MARGIN_M
+    wr = trk.interp("width_right_m", s_ok) + TRACK_MARGIN_M
+    on = (e_ok <= wl) & (e_ok >= -wr)
+    if not on.any():
+        raise InputError(f"the log never comes within {TRACK_MARGIN_M:g} m of the edges of "
+                         f"track {trk.name!r} (closest approach to the centreline "
+                         f"{np.min(np.abs(e_ok)):.0f} m); wrong --track?",
+                         source=", ".join(str(p) for p in paths))
+    meta["on_track_fraction"] = float(on.mean())
+    cols.update(s_m=s, e_m=e, dphi_rad=dphi)
+    s_unw = lapmod.unwrap_s(s, trk.length_m)
+    lap, dist = lapmod.lap_columns(s_unw, trk.length_m)
+    cols.update(s_unwrapped_m=s_unw, lap=lap, lap_distance_m=dist)
+    turns, sectors = lapmod.track_turns(trk.name)
+    laps = lapmod.lap_table(cols["t_s"], s_unw, trk.length_m, sectors)
+    meta["turns_m"] = turns
+    meta["sectors_m"] = sectors
+    meta["laps"] = laps.to_dict(orient="records")
+
+    order_cols = [c for c in SCHEMA if c in cols] + [c for c in cols if c not in SCHEMA]
+    table = pd.DataFrame({c: cols[c] for c in order_cols})
+    table["lap"] = table["lap"].astype("Int64")
+    table["gear"] = table["gear"].astype("Int64") if "gear" in table else table.get("gear")
+    meta["columns"] = {c: {"unit": SCHEMA.get(c, ("", "?"))[0],
+                           "kind": SCHEMA.get(c, ("", "continuous"))[1]} for c in table}
+    meta["rows"] = len(table)
+    meta["duration_s"] = float(grid[-1] - t0)
+    meta["t0_unix_s"] = t0
+    return Session(table=table, laps=laps, meta=meta, track=trk)
+
+
+def _runs(t: np.ndarray, flag: np.ndarray) -> list[dict[str, float]]:
+    edges = np.diff(np.concatenate([[0], flag.astype(int), [0]]))
+    starts, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
+    return [{"from_s": float(t[a]), "to_s": float(t[b - 1]), "samples": int(b - a)}
+            for a, b in zip(starts, ends, strict=True)]

@@ -1,0 +1,327 @@
+"""Log readers: one per format, chosen by suffix or content, all producing a :class:`RawLog`.
+
+=================  ==========================================================================
+format             reader
+=================  ==========================================================================
+``.mcap``          ``mcap`` stream reader (record by record, so a truncated or corrupt file
+                   yields what precedes the damage); CDR via :mod:`lapkit.logs.cdr`'s batch
+                   path, else ``mcap_ros2``'s decoder; JSON channels via ``json``
+``.bag``, folder   rosbags ``AnyReader`` (ROS 1 bag, ROS 2 bag with sqlite3 or mcap storage)
+``.ncom``          :mod:`lapkit.logs.ncom` (resynchronising)
+``.log/.asc/.blf`` python-can log readers (candump, Vector ASC, Vector BLF)
+=================  ==========================================================================
+
+A :class:`RawLog` keeps, per topic, the decoded columns of the message types lapkit knows
+(:data:`lapkit.logs.cdr.SPECS`), JSON rows for JSON / ``std_msgs/String`` topics, and counts
+for everything else. Raw NCOM files appear as topic ``ncom`` and CAN log files as ``can``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lapkit.logs import cdr
+from lapkit.logs import msgdefs as md
+from lapkit.logs.errors import LogError
+
+Progress = Callable[[int, int], None]  # (bytes done, bytes total)
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+ROS1_MAGIC = b"#ROSBAG V2.0"
+
+
+@dataclass
+class TopicData:
+    """One topic of one log: type, message count, receive/log times, decoded columns."""
+
+    name: str
+    msgtype: str
+    log_time_ns: NDArray[np.int64]
+    columns: dict[str, NDArray[Any]] = field(default_factory=dict)
+    json_rows: list[dict[str, Any]] | None = None
+    decoded: bool = False
+
+    @property
+    def count(self) -> int:
+        return int(self.log_time_ns.size)
+
+
+@dataclass
+class RawLog:
+    """Everything read from one log file or folder."""
+
+    path: Path
+    format: str
+    size_bytes: int
+    sha256: str
+    topics: dict[str, TopicData] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    lost: dict[str, Any] = field(default_factory=dict)
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def message_count(self) -> int:
+        return sum(t.count for t in self.topics.values())
+
+
+def _hash(path: Path) -> tuple[int, str]:
+    h = hashlib.sha256()
+    size = 0
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    for p in files:
+        with open(p, "rb") as f:
+            while chunk := f.read(1 << 22):
+                h.update(chunk)
+                size += len(chunk)
+    return size, h.hexdigest()
+
+
+def _decode_cdr_topic(topic: TopicData, raws: list[bytes], decode_one, *, ros1: bool) -> None:
+    if topic.msgtype in (md.STRING,):
+        rows = []
+        for r in raws:
+            try:
+                rows.append(json.loads(decode_one(r).data))
+            except (ValueError, AttributeError):
+                rows.append({})
+        topic.json_rows = rows
+        topic.decoded = True
+        return
+    if topic.msgtype not in cdr.SPECS:
+        return
+    cols = cdr.batch_columns(topic.msgtype, raws, ros1=ros1)
+    if cols is None:
+        cols = cdr.object_columns(topic.msgtype, [decode_one(r) for r in raws])
+    topic.columns = cols
+    topic.decoded = True
+
+
+# ----------------------------------------------------------------------------- MCAP
+def read_mcap(path: Path, progress: Progress | None = None) -> RawLog:
+    """Read an MCAP file record by record; damage ends the read with a counted loss."""
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    size, digest = _hash(path)
+    log = RawLog(path, "mcap", size, digest)
+    schemas: dict[int, Any] = {}
+    channels: dict[int, Any] = {}
+    times: dict[int, list[int]] = {}
+    datas: dict[int, list[bytes]] = {}
+    with open(path, "rb") as f:
+        if f.read(8) != MCAP_MAGIC:
+            raise LogError("not an MCAP file (bad magic)", source=path)
+        f.seek(0)
+        reader = StreamReader(f, validate_crcs=True)
+        n = 0
+        try:
+            for rec in reader.records:
+                if isinstance(rec, Message):
+                    if rec.channel_id not in times:
+                        times[rec.channel_id] = []
+                        datas[rec.channel_id] = []
+                    times[rec.channel_id].append(rec.log_time)
+                    datas[rec.channel_id].append(rec.data)
+                    n += 1
+                    if progress is not None and not n % 20000:
+                        progress(f.tell(), size)
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                elif isinstance(rec, Schema):
+                    schemas[rec.id] = rec
+        except Exception as err:  # mcap raises many types on damage (EOF, CRC, zstd)
+            pos = f.tell()
+            log.lost = {"stopped_at_byte": pos, "file_bytes": size,
+                        "unread_fraction": round(1 - pos / max(size, 1), 4),
+                        "reason": f"{type(err).__name__}: {err}"}
+            log.warnings.append(
+                f"{path}: truncated or corrupt MCAP ({type(err).__name__}); kept {n} messages "
+                f"read before the damage, up to {100 * (1 - pos / max(size, 1)):.1f} % of the "
+                "file (the damaged chunk and everything after it) lost")
+            if n == 0:
+                raise LogError(f"truncated or corrupt MCAP, no message readable ({err})",
+                               source=path) from err
+    if progress is not None:
+        progress(size, size)
+    from mcap_ros2.decoder import DecoderFactory
+
+    factory = DecoderFactory()
+    for cid, ch in channels.items():
+        if cid not in times:
+            continue
+        schema = schemas.get(ch.schema_id)
+        msgtype = schema.name if schema is not None and ch.message_encoding == "cdr" else (
+            ch.message_encoding)
+        topic = TopicData(ch.topic, msgtype, np.asarray(times[cid], dtype=np.int64))
+        log.topics[ch.topic] = topic
+        raws = datas[cid]
+        if ch.message_encoding == "json":
+            topic.msgtype = "json"
+            topic.json_rows = [json.loads(r) for r in raws]
+            topic.decoded = True
+        elif ch.message_encoding == "cdr" and schema is not None:
+            decoder = factory.decoder_for("cdr", schema)
+            _decode_cdr_topic(topic, raws, decoder, ros1=False)
+    return log
+
+
+# ----------------------------------------------------------------------------- rosbags
+def read_rosbag(path: Path, progress: Progress | None = None) -> RawLog:
+    """ROS 1 ``.bag`` or ROS 2 bag folder through rosbags' AnyReader."""
+    from rosbags.highlevel import AnyReader
+
+    size, digest = _hash(path)
+    fmt = "ros2bag" if path.is_dir() else "ros1bag"
+    log = RawLog(path, fmt, size, digest)
+    try:
+        reader = AnyReader([path], default_typestore=md.typestore_ros2())
+        reader.open()
+    except Exception as err:  # rosbags: ReaderError, AnyReaderError, sqlite3 errors
+        raise LogError(f"cannot open bag ({type(err).__name__}: {err}); if it was cut short, "
+                       "reindex it (ROS 1: `rosbag reindex`; ROS 2: `ros2 bag reindex`)",
+                       source=path) from err
+    try:
+        conns = {c.id: c for c in reader.connections}
+        times: dict[int, list[int]] = {c: [] for c in conns}
+        datas: dict[int, list[bytes]] = {c: [] for c in conns}
+        expected = sum(c.msgcount for c in reader.connections)
+        n = 0
+        try:
+            for conn, t, raw in reader.messages():
+                times[conn.id].append(t)
+                datas[conn.id].append(bytes(raw))
+                n += 1
+                if progress is not None and not n % 20000:
+                    progress(int(size * n / max(expected, 1)), size)
+        except Exception as err:
+            log.lost = {"messages_read": n, "messages_expected": expected,
+                        "reason": f"{type(err).__name__}: {err}"}
+            log.warnings.append(f"{path}: bag damaged after {n} of {expected} messages "
+                                f"({type(err).__name__}); {expected - n} lost")
+            if n == 0:
+                raise LogError(f"bag is damaged, no message readable ({err})",
+                               source=path) from err
+        ros1 = not reader.is2
+        for cid, conn in conns.items():
+            topic = TopicData(conn.topic, conn.msgtype, np.asarray(times[cid], dtype=np.int64))
+            if conn.topic in log.topics:  # same topic in two connections
+                prev = log.topics[conn.topic]
+                topic.log_time_ns = np.concatenate([prev.log_time_ns, topic.log_time_ns])
+            log.topics[conn.topic] = topic
+            msgtype = conn.msgtype
+
+            def one(raw, msgtype=msgtype):
+                return reader.deserialize(raw, msgtype)
+
+            _decode_cdr_topic(topic, datas[cid], one, ros1=ros1)
+    finally:
+        reader.close()
+    if progress is not None:
+        progress(size, size)
+    return log
+
+
+# ----------------------------------------------------------------------------- NCOM, CAN
+def read_ncom_file(path: Path, progress: Progress | None = None) -> RawLog:
+    """Raw NCOM byte stream -> topic ``ncom`` (columns: ``raw_packet`` (N, 72))."""
+    from lapkit.logs import ncom
+
+    data = path.read_bytes()
+    size, digest = _hash(path)
+    log = RawLog(path, "ncom", size, digest)
+    packets, stats = ncom.find_packets(data)
+    if stats.packets == 0:
+        raise LogError("no valid NCOM packet (sync 0xE7 + checksums) found", source=path)
+    cols = ncom.decode_packets(packets, stats)
+    t_ns = np.round(ncom.gps_to_unix_s(cols["gps_time_s"]) * 1e9)
+    topic = TopicData("ncom", md.NCOM, np.nan_to_num(t_ns).astype(np.int64),
+                      {"raw_packet": packets}, decoded=True)
+    log.topics["ncom"] = topic
+    log.stats["ncom"] = stats.as_dict()
+    if stats.garbage_bytes or stats.bad_checksum:
+        log.warnings.append(f"{path}: NCOM resynchronised: {stats.bad_checksum} bad-checksum "
+                            f"candidates, {stats.garbage_bytes} bytes skipped")
+    if progress is not None:
+        progress(size, size)
+    return log
+
+
+def read_can_log(path: Path, progress: Progress | None = None) -> RawLog:
+    """python-can log file -> topic ``can`` with the columns of ``can_msgs/Frame``."""
+    import can
+
+    size, digest = _hash(path)
+    log = RawLog(path, "can-" + path.suffix.lower().lstrip("."), size, digest)
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".asc":
+            reader = can.ASCReader(str(path), relative_timestamp=False)
+        else:
+            reader = can.LogReader(str(path))
+        t, ids, dlc, err, ext = [], [], [], [], []
+        data = bytearray()
+        with reader:
+            for m in reader:
+                t.append(m.timestamp)
+                ids.append(m.arbitration_id)
+                dlc.append(len(m.data))
+                err.append(m.is_error_frame)
+                ext.append(m.is_extended_id)
+                data += bytes(m.data[:8]).ljust(8, b"\0")
+    except Exception as e:  # python-can raises ValueError/struct errors on bad lines
+        raise LogError(f"cannot read CAN log ({type(e).__name__}: {e})", source=path) from e
+    if not t:
+        raise LogError("CAN log holds no frame", source=path)
+    cols = {"id": np.asarray(ids, np.int64), "dlc": np.asarray(dlc, np.int64),
+            "is_error": np.asarray(err, bool), "is_extended": np.asarray(ext, bool),
+            "data": np.frombuffer(bytes(data), np.uint8).reshape(-1, 8)}
+    log.topics["can"] = TopicData("can", md.CAN_FRAME,
+                                  np.round(np.asarray(t) * 1e9).astype(np.int64), cols,
+                                  decoded=True)
+    if progress is not None:
+        progress(size, size)
+    return log
+
+
+#: suffix -> reader; folders are ROS 2 bags.
+READERS: dict[str, Callable[[Path, Progress | None], RawLog]] = {
+    ".mcap": read_mcap, ".bag": read_rosbag, ".ncom": read_ncom_file,
+    ".log": read_can_log, ".asc": read_can_log, ".blf": read_can_log,
+}
+
+
+def sniff(path: Path) -> Callable[[Path, Progress | None], RawLog]:
+    """The reader for ``path``: folders are ROS 2 bags, else by suffix, else by content."""
+    if path.is_dir():
+        if not (path / "metadata.yaml").exists():
+            raise LogError("folder is not a ROS 2 bag (no metadata.yaml)", source=path)
+        return read_rosbag
+    if path.suffix.lower() in READERS:
+        return READERS[path.suffix.lower()]
+    with open(path, "rb") as f:
+        head = f.read(16)
+    if head.startswith(MCAP_MAGIC):
+        return read_mcap
+    if head.startswith(ROS1_MAGIC):
+        return read_rosbag
+    if head[:1] == b"\xe7":
+        return read_ncom_file
+    if head[:1] == b"(":
+        return read_can_log
+    raise LogError("unknown log format (suffixes: " + ", ".join(READERS) +
+                   ", or a ROS 2 bag folder)", source=path)
+
+
+def read_log(path: str | Path, progress: Progress | None = None) -> RawLog:
+    """Read one log (any supported format)."""
+    p = Path(path)
+    if not p.exists():
+        raise LogError("no such file or folder", source=p)
+    return sniff(p)(p, progress)

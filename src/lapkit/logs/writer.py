@@ -1,0 +1,524 @@
+"""Write a run the way the test car records it: MCAP (ROS 2 CDR), ROS 1 bag, ROS 2 bag folder
+(sqlite3 or mcap storage), raw ``.ncom``, and CAN log files (candump ``.log``, ``.asc``, ``.blf``).
+
+The simulator fills a :class:`RunData` (lapkit conventions: ENU, body x forward / y left /
+z up, brake torques <= 0) and calls :func:`write_log` (one file, format by suffix) or
+:func:`write_all`. Topics follow the OxTS ROS 2 driver (see :data:`TOPICS`); CAN frames are
+encoded with cantools from ``lapkit_lc500.dbc``; NCOM packets by :mod:`lapkit.logs.ncom`.
+
+Message bytes: each ROS message layout is serialized by :func:`lapkit.logs.cdr.encode_columns`
+(one prototype, N copies filled by numpy); the MCAP container is written by ``mcap``'s writer
+with the ``ros2msg`` schemas rosbags generates, the bags by rosbags' writers. Tests decode every
+format with ``mcap_ros2``, rosbags and python-can, independently of this module.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from lapkit.errors import OutputExistsError
+from lapkit.fileio import atomic_path
+from lapkit.logs import cdr, ncom
+from lapkit.logs import msgdefs as md
+from lapkit.logs.dbc import load_dbc
+from lapkit.logs.errors import LogError
+
+FloatArray = NDArray[np.float64]
+
+#: Topic -> message type written by lapkit (the OxTS ROS 2 driver's names under ``/ins``).
+TOPICS: dict[str, str] = {
+    "/ins/imu": md.IMU,
+    "/ins/nav_sat_fix": md.NAVSATFIX,
+    "/ins/velocity": md.TWIST_STAMPED,
+    "/ins/odometry": md.ODOMETRY,
+    "/ins/ncom": md.NCOM,
+    "/can/rx": md.CAN_FRAME,
+    "/lapkit/controller": "json",
+    "/lapkit/truth": "json",
+}
+INS_FRAME = "oxts_link"
+ODOM_FRAME = "map"
+CAN_FRAME_ID = "can0"
+#: ids not in the DBC written at 1 Hz, as on a real bus (OBD request, a body-ECU frame).
+FOREIGN_IDS = (0x7DF, 0x3A0)
+#: (message, every n-th 100 Hz sample, time offset s) of the lapkit DBC.
+CAN_SCHEDULE = (
+    ("LAPKIT_STEER_CMD", 1, 0.0010),
+    ("LAPKIT_TORQUE_CMD", 1, 0.0012),
+    ("LAPKIT_BRAKE_CMD", 1, 0.0014),
+    ("LAPKIT_STEER_FB", 1, 0.0030),
+    ("LAPKIT_WHEEL_SPEEDS", 2, 0.0040),
+    ("LAPKIT_POWERTRAIN_FB", 2, 0.0042),
+    ("LAPKIT_BRAKE_FB", 2, 0.0044),
+)
+
+
+def _arr(values: ArrayLike, n: int, cols: int | None = None) -> FloatArray:
+    a = np.asarray(values, dtype=float)
+    shape = (n,) if cols is None else (n, cols)
+    try:
+        return np.broadcast_to(a, shape).astype(float)
+    except ValueError:
+        raise LogError(f"array of shape {a.shape} where {shape} was expected") from None
+
+
+@dataclass
+class RunData:
+    """One run's measured signals at a common rate (100 Hz), lapkit conventions, SI units.
+
+    ``t_s`` seconds from the run start; ``start_unix_s`` the wall-clock time of ``t_s = 0``.
+    Vectors are ``(N, 3)`` (ENU or body x fwd / y left / z up), wheel quantities ``(N, 4)``
+    in the order FL, FR, RL, RR. ``accel_body_mps2`` is the vehicle's acceleration without
+    gravity. ``yaw_rad`` is measured from east counter-clockwise; ``roll_rad``/``pitch_rad``
+    are right-handed about body x / y (pitch positive nose down). ``commands`` may hold
+    ``roadwheel_angle_cmd_rad``, ``engine_torque_cmd_nm``, ``drive_torque_cmd_nm``,
+    ``brake_torque_cmd_nm`` (N, 4); missing commands repeat the measured values.
+    ``internals`` / ``truth``: dicts of arrays, one row per sample of their own ``t_s`` key
+    (default: the run's ``t_s``), written as JSON, one message per row.
+    """
+
+    t_s: FloatArray
+    lat_deg: FloatArray
+    lon_deg: FloatArray
+    alt_m: FloatArray
+    vel_enu_mps: FloatArray
+    vel_body_mps: FloatArray
+    accel_body_mps2: FloatArray
+    rate_body_radps: FloatArray
+    roll_rad: FloatArray
+    pitch_rad: FloatArray
+    yaw_rad: FloatArray
+    wheel_speed_radps: FloatArray
+    roadwheel_angle_rad: FloatArray
+    engine_torque_nm: FloatArray
+    drive_torque_nm: FloatArray
+    brake_torque_nm: FloatArray
+    gear: NDArray[np.int64]
+    x_m: FloatArray | None = None
+    y_m: FloatArray | None = None
+    z_m: FloatArray | None = None
+    engine_speed_radps: FloatArray | None = None
+    pos_acc_m: float = 0.02
+    vel_acc_mps: float = 0.02
+    ang_acc_rad: float = 0.001
+    nav_status: ArrayLike = ncom.NAV_LOCKED
+    start_unix_s: float = 1_700_000_000.0
+    commands: Mapping[str, ArrayLike] = field(default_factory=dict)
+    internals: Mapping[str, ArrayLike] = field(default_factory=dict)
+    truth: Mapping[str, ArrayLike] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.t_s = np.asarray(self.t_s, dtype=float)
+        n = self.t_s.size
+        for name in ("lat_deg", "lon_deg", "alt_m", "roll_rad", "pitch_rad", "yaw_rad",
+                     "roadwheel_angle_rad", "engine_torque_nm", "drive_torque_nm"):
+            setattr(self, name, _arr(getattr(self, name), n))
+        for name in ("vel_enu_mps", "vel_body_mps", "accel_body_mps2", "rate_body_radps"):
+            setattr(self, name, _arr(getattr(self, name), n, 3))
+        self.wheel_speed_radps = _arr(self.wheel_speed_radps, n, 4)
+        self.brake_torque_nm = _arr(self.brake_torque_nm, n, 4)
+        self.gear = np.broadcast_to(np.asarray(self.gear, dtype=np.int64), (n,)).copy()
+        if np.any(self.brake_torque_nm > 0):
+            raise LogError("brake torques must be <= 0 (lapkit convention)")
+
+    @classmethod
+    def from_enu(cls, track, x_m: ArrayLike, y_m: ArrayLike, z_m: ArrayLike, **kwargs: Any
+                 ) -> RunData:
+        """Positions in the track's local ENU frame -> lat/lon/alt about its origin."""
+        from lapkit.track.geodesy import enu_to_geodetic
+
+        md_ = track.metadata
+        try:
+            origin = (md_["origin_lat_deg"], md_["origin_lon_deg"], md_.get("origin_alt_m", 0.0))
+        except KeyError:
+            raise LogError("track has no geodetic origin (origin_lat_deg/origin_lon_deg)",
+                           source=track.name) from None
+        lat, lon, alt = enu_to_geodetic(x_m, y_m, z_m, *origin)
+        return cls(lat_deg=lat, lon_deg=lon, alt_m=alt, x_m=np.asarray(x_m, float),
+                   y_m=np.asarray(y_m, float), z_m=np.asarray(z_m, float), **kwargs)
+
+    @property
+    def n(self) -> int:
+        return int(self.t_s.size)
+
+    @property
+    def unix_ns(self) -> NDArray[np.int64]:
+        return np.round((self.start_unix_s + self.t_s) * 1e9).astype(np.int64)
+
+
+def quaternion_from_euler(roll: ArrayLike, pitch: ArrayLike, yaw: ArrayLike
+                          ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """ZYX (yaw, pitch, roll) Euler angles -> quaternion (x, y, z, w)."""
+    cr, sr = np.cos(np.asarray(roll) / 2), np.sin(np.asarray(roll) / 2)
+    cp, sp = np.cos(np.asarray(pitch) / 2), np.sin(np.asarray(pitch) / 2)
+    cy, sy = np.cos(np.asarray(yaw) / 2), np.sin(np.asarray(yaw) / 2)
+    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy)
+
+
+# ----------------------------------------------------------------------------- messages
+def ncom_packets(run: RunData) -> NDArray[np.uint8]:
+    """The run's NCOM packets (N, 72), NCOM frames (FRD body, NED, heading from north)."""
+    a, w, v = run.accel_body_mps2, run.rate_body_radps, run.vel_enu_mps
+    heading = np.mod(np.pi / 2 - run.yaw_rad + np.pi, 2 * np.pi) - np.pi
+    return ncom.encode_packets(
+        ncom.unix_to_gps_s(run.start_unix_s + run.t_s),
+        accel_mps2=np.column_stack([a[:, 0], -a[:, 1], -a[:, 2]]),
+        rate_radps=np.column_stack([w[:, 0], -w[:, 1], -w[:, 2]]),
+        lat_rad=np.radians(run.lat_deg), lon_rad=np.radians(run.lon_deg), alt_m=run.alt_m,
+        vel_ned_mps=np.column_stack([v[:, 1], v[:, 0], -v[:, 2]]),
+        hpr_rad=np.column_stack([heading, -run.pitch_rad, run.roll_rad]),
+        nav_status=run.nav_status,
+        pos_acc_ned_m=np.full((run.n, 3), run.pos_acc_m),
+        vel_acc_ned_mps=np.full((run.n, 3), run.vel_acc_mps),
+        hpr_acc_rad=np.full((run.n, 3), run.ang_acc_rad),
+    )
+
+
+def _stamp(t_ns: NDArray[np.int64]) -> dict[str, NDArray[np.int64]]:
+    return {"header.stamp.sec": t_ns // 1_000_000_000,
+            "header.stamp.nanosec": t_ns % 1_000_000_000}
+
+
+def _enu_xyz(run: RunData) -> tuple[FloatArray, FloatArray, FloatArray]:
+    if run.x_m is not None and run.y_m is not None:
+        z = run.z_m if run.z_m is not None else np.zeros(run.n)
+        return run.x_m, run.y_m, z
+    from lapkit.track.geodesy import geodetic_to_enu
+
+    return geodetic_to_enu(run.lat_deg, run.lon_deg, run.alt_m, run.lat_deg[0], run.lon_deg[0],
+                           run.alt_m[0])
+
+
+def oxts_columns(run: RunData) -> dict[str, tuple[dict[str, Any], tuple[str, ...]]]:
+    """Per OxTS topic: (field columns, string fields) for :func:`cdr.encode_columns`."""
+    st = _stamp(run.unix_ns)
+    qx, qy, qz, qw = quaternion_from_euler(run.roll_rad, run.pitch_rad, run.yaw_rad)
+    w, a, vb = run.rate_body_radps, run.accel_body_mps2, run.vel_body_mps
+    var = lambda s: np.tile(np.diag([s * s] * 3).ravel(), (run.n, 1))  # noqa: E731
+    imu = {**st, "orientation.x": qx, "orientation.y": qy, "orientation.z": qz,
+           "orientation.w": qw, "orientation_covariance": var(run.ang_acc_rad),
+           "angular_velocity.x": w[:, 0], "angular_velocity.y": w[:, 1],
+           "angular_velocity.z": w[:, 2], "linear_acceleration.x": a[:, 0],
+           "linear_acceleration.y": a[:, 1], "linear_acceleration.z": a[:, 2]}
+    locked = np.broadcast_to(np.asarray(run.nav_status), (run.n,)) == ncom.NAV_LOCKED
+    fix = {**st, "status.status": np.where(locked, 0, -1), "status.service": 1,
+           "latitude": run.lat_deg, "longitude": run.lon_deg, "altitude": run.alt_m,
+           "position_covariance": var(run.pos_acc_m), "position_covariance_type": 2}
+    vel = {**st, "twist.linear.x": vb[:, 0], "twist.linear.y": vb[:, 1],
+           "twist.linear.z": vb[:, 2], "twist.angular.x": w[:, 0], "twist.angular.y": w[:, 1],
+           "twist.angular.z": w[:, 2]}
+    x, y, z = _enu_xyz(run)
+    odom = {**st, "pose.pose.position.x": x, "pose.pose.position.y": y,
+            "pose.pose.position.z": z, "pose.pose.orientation.x": qx,
+            "pose.pose.orientation.y": qy, "pose.pose.orientation.z": qz,
+            "pose.pose.orientation.w": qw, "twist.twist.linear.x": vb[:, 0],
+            "twist.twist.linear.y": vb[:, 1], "twist.twist.linear.z": vb[:, 2],
+            "twist.twist.angular.x": w[:, 0], "twist.twist.angular.y": w[:, 1],
+            "twist.twist.angular.z": w[:, 2]}
+    return {"/ins/imu": (imu, (INS_FRAME,)), "/ins/nav_sat_fix": (fix, (INS_FRAME,)),
+            "/ins/velocity": (vel, (INS_FRAME,)),
+            "/ins/odometry": (odom, (ODOM_FRAME, INS_FRAME)),
+            "/ins/ncom": ({**st, "raw_packet": ncom_packets(run)}, (INS_FRAME,))}
+
+
+@dataclass
+class CanFrames:
+    """CAN traffic: receive times (UNIX ns), ids, dlc, data (N, 8), sorted by time."""
+
+    t_ns: NDArray[np.int64]
+    frame_id: NDArray[np.int64]
+    dlc: NDArray[np.int64]
+    data: NDArray[np.uint8]
+
+
+def _signal_values(run: RunData) -> dict[str, FloatArray]:
+    cmd = run.commands
+    dt = np.gradient(run.t_s) if run.n > 1 else np.ones(1)
+    delta = run.roadwheel_angle_rad
+    delta_cmd = _arr(cmd.get("roadwheel_angle_cmd_rad", delta), run.n)
+    brake_cmd = _arr(cmd.get("brake_torque_cmd_nm", run.brake_torque_nm), run.n, 4)
+    v = {
+        "ROADWHEEL_ANGLE_CMD": delta_cmd, "ROADWHEEL_RATE_CMD": np.gradient(delta_cmd) / dt,
+        "ENGINE_TORQUE_CMD": _arr(cmd.get("engine_torque_cmd_nm", run.engine_torque_nm), run.n),
+        "DRIVE_TORQUE_CMD": _arr(cmd.get("drive_torque_cmd_nm", run.drive_torque_nm), run.n),
+        "ROADWHEEL_ANGLE": delta, "ROADWHEEL_RATE": np.gradient(delta) / dt,
+        "ENGINE_TORQUE": run.engine_torque_nm, "DRIVE_TORQUE": run.drive_torque_nm,
+        "ENGINE_SPEED": (run.engine_speed_radps if run.engine_speed_radps is not None
+                         else np.zeros(run.n)),
+        "GEAR": run.gear.astype(float),
+        "STEER_CMD_ENABLE": np.ones(run.n), "TORQUE_CMD_ENABLE": np.ones(run.n),
+    }
+    for k, wheel in enumerate(("FL", "FR", "RL", "RR")):
+        v[f"WHEEL_SPEED_{wheel}"] = run.wheel_speed_radps[:, k]
+        v[f"BRAKE_TORQUE_{wheel}"] = run.brake_torque_nm[:, k]
+        v[f"BRAKE_TORQUE_{wheel}_CMD"] = brake_cmd[:, k]
+    return v
+
+
+def can_frames(run: RunData, dbc=None, *, foreign_ids: tuple[int, ...] = FOREIGN_IDS,
+               seed: int = 0) -> CanFrames:
+    """Encode the run's CAN traffic with cantools (values clipped to each signal's range)."""
+    db = dbc if dbc is not None else load_dbc()
+    values = _signal_values(run)
+    t_ns = run.unix_ns
+    ts, ids, dlcs, datas = [], [], [], []
+    for name, every, offset_s in CAN_SCHEDULE:
+        msg = db.get_message_by_name(name)
+        idx = np.arange(0, run.n, every)
+        cols = {}
+        for sig in msg.signals:
+            if sig.name.endswith("COUNTER"):
+                cols[sig.name] = (np.arange(idx.size) % 16).astype(float)
+                continue
+            vals = values.get(sig.name, np.zeros(run.n))[idx]
+            lo = sig.minimum if sig.minimum is not None else -np.inf
+            hi = sig.maximum if sig.maximum is not None else np.inf
+            cols[sig.name] = np.clip(np.nan_to_num(vals), lo, hi)
+        names = list(cols)
+        mat = np.column_stack([cols[k] for k in names])
+        payload = np.zeros((idx.size, 8), dtype=np.uint8)
+        for i, row in enumerate(mat.tolist()):
+            b = msg.encode(dict(zip(names, row, strict=True)), scaling=True, strict=False)
+            payload[i, : len(b)] = np.frombuffer(b, np.uint8)
+        ts.append(t_ns[idx] + round(offset_s * 1e9))
+        ids.append(np.full(idx.size, msg.frame_id))
+        dlcs.append(np.full(idx.size, msg.length))
+        datas.append(payload)
+    rng = np.random.default_rng(seed)
+    period = max(1, round(1.0 / max(np.median(np.diff(run.t_s)) if run.n > 1 else 1.0, 1e-9)))
+    for k, fid in enumerate(foreign_ids):
+        idx = np.arange(k * 7 % max(run.n, 1), run.n, period)
+        ts.append(t_ns[idx] + 5_000_000)
+        ids.append(np.full(idx.size, fid))
+        dlcs.append(np.full(idx.size, 8))
+        datas.append(rng.integers(0, 256, (idx.size, 8), dtype=np.uint8))
+    t = np.concatenate(ts)
+    order = np.argsort(t, kind="stable")
+    return CanFrames(t[order], np.concatenate(ids)[order], np.concatenate(dlcs)[order],
+                     np.concatenate(datas)[order])
+
+
+def _json_rows(table: Mapping[str, ArrayLike], default_t: FloatArray, start_unix_s: float
+               ) -> tuple[NDArray[np.int64], list[bytes]]:
+    if not table:
+        return np.zeros(0, np.int64), []
+    t = np.asarray(table.get("t_s", default_t), dtype=float)
+    cols = {k: np.asarray(v) for k, v in table.items() if k != "t_s"}
+    rows = []
+    for i in range(t.size):
+        row: dict[str, Any] = {"t_s": float(t[i])}
+        for k, v in cols.items():
+            x = v[i]
+            row[k] = x.tolist() if isinstance(x, np.ndarray) else x.item()
+        rows.append(json.dumps(row, separators=(",", ":")).encode())
+    return np.round((start_unix_s + t) * 1e9).astype(np.int64), rows
+
+
+@dataclass
+class _Stream:
+    topic: str
+    msgtype: str
+    t_ns: NDArray[np.int64]
+    raws: list[bytes]
+
+
+def _streams(run: RunData, *, ros1: bool, dbc=None) -> list[_Stream]:
+    out = []
+    for topic, (cols, strings) in oxts_columns(run).items():
+        if ros1:
+            cols = {**cols, "header.stamp.sec": cols["header.stamp.sec"]}
+        raws = cdr.encode_columns(TOPICS[topic], run.n, cols, strings=strings, ros1=ros1)
+        out.append(_Stream(topic, TOPICS[topic], run.unix_ns, raws))
+    can = can_frames(run, dbc)
+    cols = {**_stamp(can.t_ns), "id": can.frame_id, "dlc": can.dlc, "data": can.data}
+    out.append(_Stream("/can/rx", md.CAN_FRAME, can.t_ns,
+                       cdr.encode_columns(md.CAN_FRAME, can.t_ns.size, cols,
+                                          strings=(CAN_FRAME_ID,), ros1=ros1)))
+    for topic, table in (("/lapkit/controller", run.internals), ("/lapkit/truth", run.truth)):
+        t_ns, rows = _json_rows(table, run.t_s, run.start_unix_s)
+        if rows:
+            out.append(_Stream(topic, "json", t_ns, rows))
+    return out
+
+
+def _merged(streams: list[_Stream]) -> tuple[NDArray[np.int64], NDArray[np.int64],
+                                              NDArray[np.int64]]:
+    t = np.concatenate([s.t_ns for s in streams])
+    which = np.concatenate([np.full(s.t_ns.size, k) for k, s in enumerate(streams)])
+    index = np.concatenate([np.arange(s.t_ns.size) for s in streams])
+    order = np.argsort(t, kind="stable")
+    return t[order], which[order], index[order]
+
+
+# ----------------------------------------------------------------------------- containers
+def write_mcap(path: str | Path, run: RunData, *, force: bool = False, dbc=None,
+               chunk_size: int = 1 << 20, compression: str = "zstd") -> Path:
+    """MCAP, ROS 2 profile: CDR channels for the OxTS and CAN topics, JSON channels for the
+    controller internals and the simulation truth."""
+    from mcap.writer import CompressionType, Writer
+
+    streams = _streams(run, ros1=False, dbc=dbc)
+    target = Path(path)
+    with atomic_path(target, force=force) as tmp, open(tmp, "wb") as f:
+        w = Writer(f, chunk_size=chunk_size, compression=CompressionType[compression.upper()])
+        w.start(profile="ros2", library="lapkit")
+        channels = []
+        for s in streams:
+            if s.msgtype == "json":
+                sid = w.register_schema(name=s.topic.strip("/").replace("/", "."),
+                                        encoding="jsonschema", data=b'{"type":"object"}')
+                channels.append(w.register_channel(s.topic, "json", sid))
+            else:
+                sid = w.register_schema(name=s.msgtype, encoding="ros2msg",
+                                        data=md.msgdef_ros2(s.msgtype).encode())
+                channels.append(w.register_channel(s.topic, "cdr", sid))
+        t, which, index = _merged(streams)
+        for tn, k, i in zip(t.tolist(), which.tolist(), index.tolist(), strict=True):
+            w.add_message(channels[k], log_time=tn, data=streams[k].raws[i], publish_time=tn)
+        w.finish()
+    return target
+
+
+def _string_msgs(rows: list[bytes], ros1: bool) -> list[bytes]:
+    ts = md.typestore_ros1() if ros1 else md.typestore_ros2()
+    cls = ts.types[md.STRING]
+    ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
+    return [bytes(ser(cls(data=r.decode()), md.STRING)) for r in rows]
+
+
+def write_rosbag1(path: str | Path, run: RunData, *, force: bool = False, dbc=None) -> Path:
+    """ROS 1 ``.bag`` (rosbags writer); JSON topics as ``std_msgs/String``."""
+    from rosbags.rosbag1 import Writer
+
+    streams = _streams(run, ros1=True, dbc=dbc)
+    ts = md.typestore_ros1()
+    target = Path(path)
+    with atomic_path(target, force=force) as tmp:
+        tmp.unlink()
+        with Writer(tmp) as w:
+            conns = []
+            for s in streams:
+                if s.msgtype == "json":
+                    s.raws = _string_msgs(s.raws, ros1=True)
+                    s.msgtype = md.STRING
+                conns.append(w.add_connection(s.topic, s.msgtype, typestore=ts))
+            t, which, index = _merged(streams)
+            for tn, k, i in zip(t.tolist(), which.tolist(), index.tolist(), strict=True):
+                w.write(conns[k], tn, streams[k].raws[i])
+    return target
+
+
+def write_rosbag2(path: str | Path, run: RunData, *, storage: str = "sqlite3",
+                  force: bool = False, dbc=None) -> Path:
+    """ROS 2 bag folder (rosbags writer, bag version 9) with ``sqlite3`` or ``mcap`` storage."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    plugin = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}.get(storage)
+    if plugin is None:
+        raise LogError(f"unknown ROS 2 bag storage {storage!r} (sqlite3 or mcap)")
+    streams = _streams(run, ros1=False, dbc=dbc)
+    ts = md.typestore_ros2()
+    target = Path(path)
+    if target.exists() and not force:
+        raise OutputExistsError(f"{target}: exists; pass --force to overwrite")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    tmp.rmdir()
+    try:
+        with Writer(tmp, version=9, storage_plugin=plugin) as w:
+            conns = []
+            for s in streams:
+                if s.msgtype == "json":
+                    s.raws = _string_msgs(s.raws, ros1=False)
+                    s.msgtype = md.STRING
+                conns.append(w.add_connection(s.topic, s.msgtype, typestore=ts))
+            t, which, index = _merged(streams)
+            for tn, k, i in zip(t.tolist(), which.tolist(), index.tolist(), strict=True):
+                w.write(conns[k], tn, streams[k].raws[i])
+        if target.exists():
+            shutil.rmtree(target) if target.is_dir() else target.unlink()
+        os.replace(tmp, target)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    return target
+
+
+def write_ncom(path: str | Path, run: RunData, *, force: bool = False) -> Path:
+    """Raw NCOM byte stream (72-byte packets back to back, as OxTS ``.ncom`` files)."""
+    target = Path(path)
+    with atomic_path(target, force=force) as tmp:
+        tmp.write_bytes(ncom_packets(run).tobytes())
+    return target
+
+
+def write_can_log(path: str | Path, run: RunData, *, force: bool = False, dbc=None,
+                  channel: str = CAN_FRAME_ID) -> Path:
+    """CAN log via python-can's writer for the suffix: candump ``.log``, ``.asc``, ``.blf``."""
+    import can
+
+    target = Path(path)
+    suffix = target.suffix.lower()
+    writers = {".log": can.CanutilsLogWriter, ".asc": can.ASCWriter, ".blf": can.BLFWriter}
+    if suffix not in writers:
+        raise LogError(f"unknown CAN log suffix {suffix!r} (.log, .asc, .blf)", source=target)
+    frames = can_frames(run, dbc)
+    with atomic_path(target, force=force) as tmp:
+        tmp_s = tmp.with_suffix(suffix) if tmp.suffix.lower() != suffix else tmp
+        kwargs = {"channel": channel} if suffix == ".log" else {}
+        writer = writers[suffix](str(tmp_s), **kwargs)
+        try:
+            for tn, fid, dlc, data in zip(frames.t_ns.tolist(), frames.frame_id.tolist(),
+                                          frames.dlc.tolist(), frames.data, strict=True):
+                writer.on_message_received(can.Message(
+                    timestamp=tn * 1e-9, arbitration_id=fid, is_extended_id=fid > 0x7FF,
+                    dlc=dlc, data=bytes(data[:dlc]), channel=channel))
+        finally:
+            writer.stop()
+        if tmp_s != tmp:
+            os.replace(tmp_s, tmp)
+    return target
+
+
+def write_log(path: str | Path, run: RunData, *, force: bool = False, **kwargs: Any) -> Path:
+    """Write ``run`` in the format its path names: ``.mcap``, ``.bag``, ``.ncom``,
+    ``.log``/``.asc``/``.blf``, or a folder name ending ``_ros2`` (sqlite3) / ``_ros2mcap``."""
+    p = Path(path)
+    s = p.suffix.lower()
+    if s == ".mcap":
+        return write_mcap(p, run, force=force, **kwargs)
+    if s == ".bag":
+        return write_rosbag1(p, run, force=force, **kwargs)
+    if s == ".ncom":
+        return write_ncom(p, run, force=force)
+    if s in (".log", ".asc", ".blf"):
+        return write_can_log(p, run, force=force, **kwargs)
+    if p.name.endswith("_ros2mcap"):
+        return write_rosbag2(p, run, storage="mcap", force=force, **kwargs)
+    if p.name.endswith("_ros2") or s == "":
+        return write_rosbag2(p, run, storage="sqlite3", force=force, **kwargs)
+    raise LogError(f"no log writer for {p.name!r}", source=p)
+
+
+def write_all(stem: str | Path, run: RunData, *, force: bool = False) -> dict[str, Path]:
+    """Every format: ``STEM.mcap``, ``STEM.bag``, ``STEM_ros2/``, ``STEM_ros2mcap/``,
+    ``STEM.ncom`` and ``STEM.log`` (candump)."""
+    stem = Path(stem)
+    out = {}
+    for key, name in (("mcap", f"{stem.name}.mcap"), ("bag", f"{stem.name}.bag"),
+                      ("ros2_sqlite3", f"{stem.name}_ros2"),
+                      ("ros2_mcap", f"{stem.name}_ros2mcap"), ("ncom", f"{stem.name}.ncom"),
+                      ("candump", f"{stem.name}.log")):
+        out[key] = write_log(stem.parent / name, run, force=force)
+    return out
