@@ -141,6 +141,7 @@ def compute_reference(track, vehicle: VehicleParams, settings: ReferenceSettings
         "lapkit_version": __version__,
         "format_version": REFERENCE_FORMAT_VERSION,
         "transcription": "SDIRK2 (Alexander, L-stable), periodic, IPOPT + MUMPS",
+        "initial_guess": outcome.initial_guess,
     }
     metadata.update(summarise(table, outcome.interval_time_s, vehicle.gravity_mps2))
     reference = Reference(table, metadata)

@@ -69,6 +69,7 @@ class ReferenceSettings:
     max_iter: int = 1500
     threads: int = 2  #: CasADi map parallelism for function/derivative evaluation
     ipopt_options: dict = field(default_factory=dict)  #: extra IPOPT options (overrides)
+    initial_guess: str = "point_mass"  #: "point_mass" racing line, or "qss" on the centreline
     tol: float = 1e-6
 
     def to_dict(self) -> dict:
@@ -92,6 +93,7 @@ class SolveOutcome:
     success: bool
     iterations: int
     wall_time_s: float
+    initial_guess: str = "qss"
 
 
 class _IterationCallback(ca.Callback):
@@ -152,40 +154,37 @@ def _with_own_ay(model: VehicleModel, x, p):
     return ca.vertcat(p[: IP["ay_ff_mps2"]], ay, p[IP["ay_ff_mps2"] + 1:])
 
 
-def initial_guess(vehicle: VehicleParams, settings: ReferenceSettings, s: np.ndarray,
-                  track_cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """States and inputs on the centreline from the QSS speed profile."""
-    h = s[1] - s[0]
-    arrays = {name: track_cols[:, j] for j, name in enumerate(TRACK_FIELDS)}
-    mu = None
-    if settings.mu_front is not None and settings.mu_rear is not None:
-        mu = 0.5 * (settings.mu_front + settings.mu_rear)
-    prof = qss_speed_profile(vehicle, arrays, h, mu_limit=settings.mu_limit, mu=mu)
+def _states_along_path(vehicle: VehicleParams, h: float, speed, kappa_path, ax, grade, e, dphi
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Quasi-steady states and inputs for a car following a path of curvature ``kappa_path``
+    at ``speed`` with longitudinal acceleration ``ax`` (linear bicycle for δ and β, static
+    load transfer, brake split at the ideal ratio)."""
     c, t = vehicle.chassis, vehicle.tyres
-    m = c.mass_kg
-    v = prof.speed_mps
-    kappa = arrays["curvature_1pm"]
-    x = np.zeros((len(s), NX))
+    m, v = c.mass_kg, speed
+    x = np.zeros((len(v), NX))
     x[:, IX["speed_mps"]] = v
-    x[:, IX["yaw_rate_radps"]] = v * kappa
+    x[:, IX["e_m"]] = e
+    x[:, IX["dphi_rad"]] = dphi
+    x[:, IX["yaw_rate_radps"]] = v * kappa_path
     x[:, IX["rear_wheel_speed_radps"]] = v / t.radius_m
-    x[:, IX["steer_rad"]] = np.clip(c.wheelbase_m * kappa, -vehicle.steering.max_angle_rad,
+    x[:, IX["steer_rad"]] = np.clip(c.wheelbase_m * kappa_path, -vehicle.steering.max_angle_rad,
                                     vehicle.steering.max_angle_rad)
-    x[:, IX["sideslip_rad"]] = c.cg_to_rear_axle_m * kappa - c.cg_to_front_axle_m * m * v**2 * (
-        kappa / (c.wheelbase_m * t.cornering_stiffness_rear_npr))
-    force = m * prof.ax_mps2 - m * vehicle.gravity_mps2 * np.sin(arrays["grade_rad"])
+    x[:, IX["sideslip_rad"]] = kappa_path * (c.cg_to_rear_axle_m - c.cg_to_front_axle_m * m
+                                             * v**2 / (c.wheelbase_m
+                                                       * t.cornering_stiffness_rear_npr))
+    force = m * ax - m * vehicle.gravity_mps2 * np.sin(grade)
     force += 0.5 * vehicle.resistance.air_density_kgpm3 * vehicle.resistance.drag_area_m2 * v**2
     drive_max = PowertrainModel(vehicle.powertrain).max_drive_torque_nm(v / t.radius_m)
-    x[:, IX["drive_torque_nm"]] = np.clip(force, 0.0, None) * t.radius_m
-    x[:, IX["drive_torque_nm"]] = np.minimum(x[:, IX["drive_torque_nm"]], 0.97 * drive_max)
+    x[:, IX["drive_torque_nm"]] = np.minimum(np.clip(force, 0.0, None) * t.radius_m,
+                                             0.97 * drive_max)
     brake = np.clip(force, None, 0.0) * t.radius_m
     front_share = c.cg_to_rear_axle_m / c.wheelbase_m + c.cg_height_m / c.wheelbase_m * np.clip(
-        -prof.ax_mps2 / vehicle.gravity_mps2, 0.0, 1.0)
+        -ax / vehicle.gravity_mps2, 0.0, 1.0)
     x[:, IX["brake_torque_front_nm"]] = np.maximum(brake * front_share,
                                                    -vehicle.brakes.max_torque_front_nm)
     x[:, IX["brake_torque_rear_nm"]] = np.maximum(brake * (1 - front_share),
                                                   -vehicle.brakes.max_torque_rear_nm)
-    x[:, IX["dfz_n"]] = c.cg_height_m / c.wheelbase_m * m * prof.ax_mps2
+    x[:, IX["dfz_n"]] = c.cg_height_m / c.wheelbase_m * m * ax
     # inputs: rates that move each actuator state to the next node's value
     dt = h / np.maximum(v, 1.0)
     rate_states = [IX[k] for k in ("steer_rad", "drive_torque_nm", "brake_torque_front_nm",
@@ -194,8 +193,55 @@ def initial_guess(vehicle: VehicleParams, settings: ReferenceSettings, s: np.nda
     limits = np.array([vehicle.steering.max_rate_radps,
                        vehicle.powertrain.drive_torque_rate_max_nmps,
                        vehicle.brakes.max_rate_nmps, vehicle.brakes.max_rate_nmps])
-    u = np.clip(u, -0.95 * limits, 0.95 * limits)
-    return x, u
+    return x, np.clip(u, -0.95 * limits, 0.95 * limits)
+
+
+def _friction_for_guess(vehicle: VehicleParams, settings: ReferenceSettings) -> float:
+    mu_f = vehicle.tyres.mu_front if settings.mu_front is None else settings.mu_front
+    mu_r = vehicle.tyres.mu_rear if settings.mu_rear is None else settings.mu_rear
+    return 0.5 * (mu_f + mu_r)
+
+
+def initial_guess(track, vehicle: VehicleParams, settings: ReferenceSettings, s: np.ndarray,
+                  track_cols: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
+    """States and inputs to start IPOPT from, and which guess was used.
+
+    ``"point_mass"`` (default): the racing line and speed of the point-mass minimum-time lap
+    (:mod:`lapkit.reference.point_mass`, seconds to solve), which already uses the track
+    width; ``"qss"``, or if the point-mass solve fails: the forward-backward QSS speed
+    profile on the centreline.
+    """
+    h = s[1] - s[0]
+    arrays = {name: track_cols[:, j] for j, name in enumerate(TRACK_FIELDS)}
+    mu = _friction_for_guess(vehicle, settings)
+    if settings.initial_guess == "point_mass":
+        from lapkit.reference.point_mass import solve_point_mass_lap
+
+        try:
+            pm = solve_point_mass_lap(track, vehicle, mu_limit=settings.mu_limit, mu=mu,
+                                      ds_m=h, edge_clearance_m=settings.edge_clearance_m)
+        except LapkitError:
+            pm = None
+        if pm is not None:
+            L = track.length_m
+            grid = np.append(pm.s_m, L)
+
+            def on_grid(values):
+                return np.interp(s, grid, np.append(values, values[0]))
+
+            e, dphi, v, ax = (on_grid(a) for a in (pm.e_m, pm.dphi_rad, pm.speed_mps,
+                                                    pm.ax_mps2))
+            kappa = arrays["curvature_1pm"]
+            ddphi = (np.roll(dphi, -1) - np.roll(dphi, 1)) / (2 * h)
+            kappa_path = (kappa + ddphi) * np.cos(dphi) / (1.0 - kappa * e)
+            x, u = _states_along_path(vehicle, h, v, kappa_path, ax, arrays["grade_rad"], e,
+                                      dphi)
+            return x, u, "point_mass"
+    prof = qss_speed_profile(vehicle, arrays, h, mu_limit=settings.mu_limit, mu=mu)
+    zeros = np.zeros_like(prof.speed_mps)
+    x, u = _states_along_path(vehicle, h, prof.speed_mps, arrays["curvature_1pm"], prof.ax_mps2,
+                              arrays["grade_rad"], zeros, zeros)
+    return x, u, "qss"
 
 
 def solve_min_time(track, vehicle: VehicleParams, settings: ReferenceSettings, *,
@@ -302,8 +348,8 @@ def solve_min_time(track, vehicle: VehicleParams, settings: ReferenceSettings, *
     lbg[path_rows + 3] = 0.0
     ubg[path_rows + 3] = np.inf
 
-    x_guess, u_guess = initial_guess(vehicle, settings, s, p_node[:, [IP[k] for k in
-                                                                         TRACK_FIELDS]])
+    x_guess, u_guess, guess_kind = initial_guess(track, vehicle, settings, s,
+                                                 p_node[:, [IP[k] for k in TRACK_FIELDS]])
     x_guess = np.clip(x_guess, lbx, ubx)
     xi_guess = 0.5 * (x_guess + np.roll(x_guess, -1, axis=0))
     w0 = np.concatenate([(x_guess / STATE_SCALE).ravel(), (xi_guess / STATE_SCALE).ravel(),
@@ -339,7 +385,8 @@ def solve_min_time(track, vehicle: VehicleParams, settings: ReferenceSettings, *
     status = str(stats.get("return_status", "unknown"))
     success = bool(stats.get("success", False)) or status == "Solved_To_Acceptable_Level"
     outcome = SolveOutcome(s, states, inputs, p_node, interval_time, status, success,
-                           int(stats.get("iter_count", -1)), time.perf_counter() - start)
+                           int(stats.get("iter_count", -1)), time.perf_counter() - start,
+                           guess_kind)
     if not success:
         gval = np.asarray(sol["g"]).ravel()
         worst = _worst_location(gval, lbg, ubg, n_dyn, n)
