@@ -8,26 +8,17 @@ interpolation of time against the running maximum of ``s_unw``.
 
 from __future__ import annotations
 
-import tomllib
-from functools import cache
-from importlib.resources import files
-from typing import Any
-
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
 from lapkit.errors import InputError
-
-
-@cache
-def _turns_table() -> dict[str, Any]:
-    return tomllib.loads((files("lapkit.ingest") / "turns.toml").read_text())
+from lapkit.ingest.turns import TURNS
 
 
 def track_turns(track_name: str) -> tuple[dict[str, float], list[float]]:
     """``({turn: s_m}, sector ends in m)`` for a track; empty when lapkit has no list."""
-    entry = _turns_table().get(track_name, {})
+    entry = TURNS.get(track_name, {})
     return dict(entry.get("turns", {})), list(entry.get("sectors_m", []))
 
 
