@@ -11,6 +11,7 @@ import sys
 import typer
 
 from lapkit import __version__
+from lapkit.cli.ingest_cmd import info, ingest
 from lapkit.cli.reference_cmd import reference
 from lapkit.cli.track_cmd import app as track_app
 from lapkit.cli.vehicle_cmd import app as vehicle_app
@@ -28,6 +29,8 @@ app = typer.Typer(
 app.add_typer(track_app, name="track")
 app.add_typer(vehicle_app, name="vehicle")
 app.command("reference")(reference)
+app.command("ingest")(ingest)
+app.command("info")(info)
 
 
 def _version(value: bool) -> None:

@@ -121,9 +121,11 @@ def read_mcap(path: Path, progress: Progress | None = None) -> RawLog:
         f.seek(0)
         reader = StreamReader(f, validate_crcs=True)
         n = 0
+        good_pos = 0
         try:
             for rec in reader.records:
                 if isinstance(rec, Message):
+                    good_pos = f.tell()  # end of the chunk (or record) holding it
                     if rec.channel_id not in times:
                         times[rec.channel_id] = []
                         datas[rec.channel_id] = []
@@ -137,13 +139,14 @@ def read_mcap(path: Path, progress: Progress | None = None) -> RawLog:
                 elif isinstance(rec, Schema):
                     schemas[rec.id] = rec
         except Exception as err:  # mcap raises many types on damage (EOF, CRC, zstd)
-            pos = f.tell()
+            pos = good_pos
             log.lost = {"stopped_at_byte": pos, "file_bytes": size,
                         "unread_fraction": round(1 - pos / max(size, 1), 4),
                         "reason": f"{type(err).__name__}: {err}"}
             log.warnings.append(
                 f"{path}: truncated or corrupt MCAP ({type(err).__name__}); kept {n} messages "
-                f"read before the damage, up to {100 * (1 - pos / max(size, 1)):.1f} % of the "
+                f"read before the damage; {size - pos} bytes "
+                f"({100 * (1 - pos / max(size, 1)):.1f} % of the "
                 "file (the damaged chunk and everything after it) lost")
             if n == 0:
                 raise LogError(f"truncated or corrupt MCAP, no message readable ({err})",
