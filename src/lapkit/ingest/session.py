@@ -140,6 +140,7 @@ def _filter(values: np.ndarray, rate_hz: float, cutoff_hz: float) -> np.ndarray:
 def _can_series(logs: list[RawLog], mapping: dict[str, Any], db, meta: dict[str, Any]
                 ) -> dict[str, Series]:
     t_l, id_l, dlc_l, data_l, err_l = [], [], [], [], []
+    backwards = 0
     topics = mapping["can"]["topics"]
     for log in logs:
         for name in topics:
@@ -151,6 +152,7 @@ def _can_series(logs: list[RawLog], mapping: dict[str, Any], db, meta: dict[str,
                 t = c["header.stamp.sec"].astype(float) + c["header.stamp.nanosec"] * 1e-9
             else:
                 t = td.log_time_ns * 1e-9
+            backwards += int(np.count_nonzero(np.diff(t) < 0))
             t_l.append(t)
             id_l.append(c["id"].astype(np.int64))
             dlc_l.append(c["dlc"].astype(np.int64))
@@ -163,7 +165,8 @@ def _can_series(logs: list[RawLog], mapping: dict[str, Any], db, meta: dict[str,
                                              np.concatenate(dlc_l), np.concatenate(data_l),
                                              is_error=np.concatenate(err_l))
     known = sum(1 for m in db.messages if m.name in decoded)
-    meta["can"] = {**stats.as_dict(), "messages_decoded": sorted(decoded),
+    meta["can"] = {**stats.as_dict(), "time_backwards_steps": backwards,
+                   "messages_decoded": sorted(decoded),
                    "dbc_messages_seen": known}
     out: dict[str, Series] = {}
     discrete = set(mapping["can"].get("discrete", []))
