@@ -1,0 +1,8 @@
+"""The online adaptive NMPC (paper section III) as a library."""
+
+from lapkit.nmpc.controller import Nmpc, PlanResult
+from lapkit.nmpc.problem import NmpcProblem
+from lapkit.nmpc.settings import PRESETS, NmpcSettings, NmpcWeights, SolverConfig
+
+__all__ = ["PRESETS", "Nmpc", "NmpcProblem", "NmpcSettings", "NmpcWeights", "PlanResult",
+           "SolverConfig"]

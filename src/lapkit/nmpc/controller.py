@@ -1,0 +1,250 @@
+"""The receding-horizon controller: lookahead, warm start, solve, keep-or-shift the plan.
+
+``Nmpc.plan(x_measured, s_m, mu_front, mu_rear)`` is called at every controller update;
+``Nmpc.command(s_m)`` gives the actuator targets interpolated from the latest plan at the
+current ``s`` (paper III-C), at any low-level rate. Failure is data: a solve that hits the
+iteration cap, is infeasible or returns NaN is reported in its :class:`PlanResult`, the
+previous plan is kept (it is defined in ``s``, so it shifts by itself) and the gap counted.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from lapkit.codegen import compile_dependencies, problem_hash
+from lapkit.model import INPUT_NAMES, IX, NX, STATE_NAMES, NumericModel, default_parameters
+from lapkit.nmpc.problem import NmpcProblem, fill_parameters, node_positions
+from lapkit.nmpc.settings import PRESETS, NmpcSettings, SolverConfig
+
+#: States taken from the measurement (the rest come from the current plan), paper III-B-1.
+MEASURED = tuple(IX[k] for k in ("yaw_rate_radps", "speed_mps", "sideslip_rad", "e_m",
+                                 "dphi_rad"))
+SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
+LOOKAHEAD_SUBSTEPS = 5
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """Outcome of one NMPC call."""
+
+    status: str
+    success: bool
+    iterations: int
+    solve_time_s: float
+    objective: float
+    s0_m: float
+    s_nodes_m: np.ndarray
+    states: np.ndarray  # (N+1, NX) of the plan in use after this call
+    inputs: np.ndarray  # (N, NU)
+
+
+class _InteriorPointBackend:
+    """IPOPT or fatrop on the expanded SX NLP; optionally from compiled, disk-cached C code."""
+
+    def __init__(self, problem: NmpcProblem, config: SolverConfig) -> None:
+        nlp = problem.nlp
+        lay = problem.layout
+        if config.method == "fatrop":
+            opts = {"print_time": False, "expand": True, "structure_detection": "manual",
+                    "N": lay.n, "nx": lay.nx_per_stage, "nu": lay.nu_per_stage,
+                    "ng": lay.ng_per_stage,
+                    "fatrop": {"print_level": 0, "max_iter": config.max_iter, "tol": config.tol,
+                               **config.ipopt_options}}
+        else:
+            opts = {"print_time": False,
+                    "ipopt": {"print_level": 0, "sb": "yes", "max_iter": config.max_iter,
+                              "tol": config.tol, "linear_solver": "mumps",
+                              **config.ipopt_options}}
+        problem_dict = {k: nlp[k] for k in ("x", "p", "f", "g")}
+        solver = ca.nlpsol("lapkit_nmpc", config.method, problem_dict, opts)
+        if config.compiled:
+            key = problem_hash(ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]]),
+                               extra=config.method)
+            so = compile_dependencies(solver, f"lapkit_nmpc_{config.method}", key)
+            solver = ca.nlpsol("lapkit_nmpc", config.method, str(so), opts)
+        self.solver = solver
+        self.lbg, self.ubg, self.lbw, self.ubw = nlp["lbg"], nlp["ubg"], nlp["lbw"], nlp["ubw"]
+        self.warm_dual = config.warm_start_dual
+
+    def solve(self, w0, P, lam_x0=None, lam_g0=None):
+        args = {"x0": w0, "p": P, "lbx": self.lbw, "ubx": self.ubw, "lbg": self.lbg,
+                "ubg": self.ubg}
+        if self.warm_dual and lam_x0 is not None:
+            args["lam_x0"], args["lam_g0"] = lam_x0, lam_g0
+        start = time.perf_counter()
+        sol = self.solver(**args)
+        elapsed = time.perf_counter() - start
+        stats = self.solver.stats()
+        status = str(stats.get("return_status"))
+        if status == "0" or (stats.get("success") and status not in SUCCESS):
+            status = "Solve_Succeeded"  # fatrop reports a numeric flag
+        elif status == "1":
+            status = "Maximum_Iterations_Exceeded"
+        return (np.asarray(sol["x"]).ravel(), float(sol["f"]),
+                np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel(),
+                status, int(stats.get("iter_count", -1)), elapsed)
+
+
+class Nmpc:
+    """The paper's adaptive NMPC for one car on one track with one reference."""
+
+    def __init__(self, vehicle, track, reference, settings: NmpcSettings | None = None,
+                 config: SolverConfig | str = "paper") -> None:
+        self.vehicle, self.track, self.reference = vehicle, track, reference
+        self.settings = settings or NmpcSettings()
+        self.config = PRESETS[config] if isinstance(config, str) else config
+        self.problem = NmpcProblem(vehicle, self.settings)
+        if self.config.method in ("sqp", "rti"):
+            from lapkit.nmpc.sqp import GaussNewtonSqp
+
+            self.backend = GaussNewtonSqp(self.problem, self.config)
+        else:
+            self.backend = _InteriorPointBackend(self.problem, self.config)
+        self.numeric = NumericModel(vehicle)
+        self.margin_m = 0.5 * vehicle.chassis.body_width_m + self.settings.edge_clearance_m
+        self.plan_s: np.ndarray | None = None
+        self.plan_x: np.ndarray | None = None
+        self.plan_u: np.ndarray | None = None
+        self._w: np.ndarray | None = None
+        self._lam: tuple[np.ndarray, np.ndarray] | None = None
+        self.failures = 0
+        self.calls = 0
+
+    # -- the plan as a function of s -----------------------------------------------------------
+    def _plan_states(self, s: np.ndarray) -> np.ndarray:
+        if self.plan_s is None or s.max() > self.plan_s[-1] or s.min() < self.plan_s[0]:
+            inside = self.plan_s is not None
+            out = self.reference.states_at(s)
+            if inside:
+                mask = (s >= self.plan_s[0]) & (s <= self.plan_s[-1])
+                out[mask] = self._interp_plan(s[mask])
+            return out
+        return self._interp_plan(s)
+
+    def _interp_plan(self, s: np.ndarray) -> np.ndarray:
+        return np.column_stack([np.interp(s, self.plan_s, self.plan_x[:, j])
+                                for j in range(NX)])
+
+    def _plan_inputs(self, s: np.ndarray) -> np.ndarray:
+        if self.plan_s is None:
+            return self.reference.inputs_at(s)
+        idx = np.clip(np.searchsorted(self.plan_s, s, side="right") - 1, 0, len(self.plan_u) - 1)
+        out = self.plan_u[idx]
+        beyond = s > self.plan_s[-1]
+        if np.any(beyond):
+            out = out.copy()
+            out[beyond] = self.reference.inputs_at(s[beyond])
+        return out
+
+    def command(self, s_m: float) -> dict[str, float]:
+        """Actuator targets at the current ``s`` from the latest plan (or the reference)."""
+        x = self._plan_states(np.array([s_m]))[0]
+        u = self._plan_inputs(np.array([s_m]))[0]
+        out = {name: float(x[IX[name]]) for name in STATE_NAMES[7:]}
+        out.update({name: float(u[i]) for i, name in enumerate(INPUT_NAMES)})
+        return out
+
+    # -- lookahead (paper III-B-1) -------------------------------------------------------------
+    def lookahead(self, x_measured: np.ndarray, s_m: float, mu_front: float,
+                  mu_rear: float) -> tuple[np.ndarray, float]:
+        """Integrate the measured r, V, β, e, Δφ forward by ``t_lookahead`` with the model and
+        the plan's inputs; δ, τ, brakes, dF_z and ω_r come from the plan at the new ``s``."""
+        x = self._plan_states(np.array([s_m]))[0]
+        x[list(MEASURED)] = np.asarray(x_measured)[list(MEASURED)]
+        s = float(s_m)
+        dt = self.settings.lookahead_s / LOOKAHEAD_SUBSTEPS
+        for _ in range(LOOKAHEAD_SUBSTEPS):
+            # RK2 (Heun) on the measured states; the stiff ω_r is a plan input here
+            p1 = self._model_params(s, mu_front, mu_rear)
+            u = self._plan_inputs(np.array([s]))[0]
+            k1 = self.numeric.time_derivative(x, u, p1)[0]
+            sdot1 = self._sdot(x, p1)
+            x_pred = x.copy()
+            x_pred[list(MEASURED)] += dt * k1[list(MEASURED)]
+            s_pred = s + dt * sdot1
+            plan_next = self._plan_states(np.array([s_pred]))[0]
+            for j in range(NX):
+                if j not in MEASURED:
+                    x_pred[j] = plan_next[j]
+            p2 = self._model_params(s_pred, mu_front, mu_rear)
+            k2 = self.numeric.time_derivative(x_pred, u, p2)[0]
+            sdot2 = self._sdot(x_pred, p2)
+            x_new = plan_next.copy()
+            x_new[list(MEASURED)] = x[list(MEASURED)] + 0.5 * dt * (k1 + k2)[list(MEASURED)]
+            s = s + 0.5 * dt * (sdot1 + sdot2)
+            x = x_new
+        return x, s
+
+    def _model_params(self, s, mu_front, mu_rear):
+        kappa, grade, bank, dgrade = self.track.at([s], "curvature_1pm", "grade_rad",
+                                                   "bank_rad", "dgrade_1pm")
+        ay = self.reference.at([s], "ay_mps2")[0, 0]
+        return default_parameters(
+            self.vehicle, mu_front=mu_front, mu_rear=mu_rear, curvature_1pm=kappa[0],
+            grade_rad=grade[0], bank_rad=bank[0], dgrade_1pm=dgrade[0], ay_ff_mps2=ay,
+            tau_bb_on=float(self.settings.tau_bb),
+            load_transfer_on=float(self.settings.load_transfer))
+
+    @staticmethod
+    def _sdot(x, p):
+        return x[IX["speed_mps"]] * math.cos(x[IX["dphi_rad"]]) / (
+            1.0 - p[2] * x[IX["e_m"]])
+
+    # -- one NMPC call --------------------------------------------------------------------------
+    def warm_start(self, s0: float, x0: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """Previous solution shifted to the new nodes (else the reference)."""
+        lay, prob = self.problem.layout, self.problem
+        s_nodes = node_positions(s0, prob.steps)
+        s_stage = s_nodes[:-1] + 0.5 * prob.steps
+        X = self._plan_states(s_nodes)
+        X[0] = x0
+        XI = self._plan_states(s_stage)
+        U = self._plan_inputs(s_nodes[:-1])
+        w = np.zeros(lay.n_w)
+        for k in range(lay.n + 1):
+            w[lay.x(k)] = X[k]
+            w[lay.u_prev(k)] = u_prev if k == 0 else U[k - 1]
+            if k < lay.n:
+                w[lay.u(k)] = U[k]
+                w[lay.xi(k)] = XI[k]
+                w[lay.zeta(k)] = X[k + 1]
+        return np.clip(w / prob.scale, prob.nlp["lbw"], prob.nlp["ubw"])
+
+    def plan(self, x_measured: np.ndarray, s_m: float, mu_front: float,
+             mu_rear: float, *, u_prev: np.ndarray | None = None) -> PlanResult:
+        """Solve from the lookahead of the measured state at ``s_m``; update the plan."""
+        self.calls += 1
+        x0, s0 = self.lookahead(x_measured, s_m, mu_front, mu_rear)
+        if u_prev is None:
+            u_prev = self._plan_inputs(np.array([s0]))[0]
+        P = fill_parameters(self.problem, x0=x0, u_prev=u_prev, s0=s0, mu_front=mu_front,
+                            mu_rear=mu_rear, track=self.track, reference=self.reference,
+                            margin_m=self.margin_m)
+        w0 = self.warm_start(s0, x0, u_prev)
+        lam_x, lam_g = self._lam if self._lam is not None else (None, None)
+        w, f, lam_x, lam_g, status, iters, elapsed = self.backend.solve(w0, P, lam_x, lam_g)
+        w = w * self.problem.scale
+        ok = status in SUCCESS and np.all(np.isfinite(w))
+        lay = self.problem.layout
+        s_nodes = node_positions(s0, self.problem.steps)
+        if ok:
+            self._w, self._lam = w / self.problem.scale, (lam_x, lam_g)
+            self.plan_s = s_nodes
+            self.plan_x = np.vstack([w[lay.x(k)] for k in range(lay.n + 1)])
+            self.plan_u = np.vstack([w[lay.u(k)] for k in range(lay.n)])
+        else:
+            self.failures += 1
+            self._lam = None
+        if self.plan_x is None:
+            plan_x = self.reference.states_at(s_nodes)
+            plan_u = self.reference.inputs_at(s_nodes[:-1])
+        else:
+            plan_x, plan_u = self.plan_x, self.plan_u
+        return PlanResult(status, bool(ok), iters, elapsed, f if ok else math.nan, s0,
+                          s_nodes if ok else (self.plan_s if self.plan_s is not None
+                                              else s_nodes), plan_x, plan_u)

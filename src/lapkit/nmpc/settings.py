@@ -1,0 +1,85 @@
+"""Settings of the online NMPC (paper section III): horizon, weights, solver."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+
+@dataclass(frozen=True)
+class NmpcWeights:
+    """Cost weights (paper section III-A). Every running term is multiplied by its step
+    ``ds_i`` [m], so the weights are per metre of horizon. Units in the comments."""
+
+    track_bound: float = 30.0  #: w_tb, on the bound violation slack², 1/m³
+    sideslip_bound: float = 3000.0  #: w_β, on the sideslip violation slack², 1/(rad² m)
+    lateral_error: float = 2e-4  #: w_e, on e², 1/m³ (small: the NMPC may leave the line)
+    time: float = 1.0  #: w_t, on dt = ds/ṡ, 1/m (s per metre of horizon)
+    slip_angle_front: float = 1e-3  #: w_α, on α_f², 1/(rad² m)
+    speed: float = 2e-5  #: w_V, on (V − V_ref)², s²/m³
+    brake_torque: float = 2e-10  #: w_τbrake, on (τ_brake − τ_brake,ref)², 1/(N² m³)
+    friction: float = 30.0  #: w_F, on the friction-circle excess slack², 1/m
+    steer_accel: float = 2e-4  #: w_δ̈, on δ̈², s⁴/(rad² m)
+    drive_torque_accel: float = 1e-13  #: w_τ̈, on τ̈², s⁴/(N² m³)
+    brake_rate: float = 1e-13  #: w_τ̇, on (τ̇_brake − τ̇_brake,ref)², s²/(N² m³)
+    terminal_sideslip: float = 1e-2  #: w_β̇N, on (β̇ + k_β β)² ds_N
+    terminal_error: float = 1e-3  #: w_ėN, on (ė + k_e e)² ds_N
+    k_sideslip_1ps: float = 5.0  #: k_β, first-order rate of the terminal sideslip, 1/s
+    k_error_1ps: float = 1.0  #: k_ė, first-order rate of the terminal lateral error, 1/s
+    static_brake_ratio: float = 1e-7  #: on (τ_bf − r τ_br)² when a static ratio is imposed
+
+
+@dataclass(frozen=True)
+class NmpcSettings:
+    """Horizon and formulation switches. Defaults are the paper's."""
+
+    #: spatial steps of the horizon, m: 5 × 3 m then 15 × 7 m = 120 m over 20 intervals
+    steps_m: tuple[float, ...] = (3.0,) * 5 + (7.0,) * 15
+    mu_limit: float = 0.95  #: fraction of the *estimated* friction the plan may use
+    max_sideslip_rad: float = 0.15
+    edge_clearance_m: float = 0.2  #: beyond half the body width
+    lookahead_s: float = 0.05  #: t_lookahead, s (paper III-B-1)
+    tau_bb: bool = True  #: model the yaw moment of the lateral brake split
+    load_transfer: bool = True  #: dynamic brake balance with load transfer
+    static_brake_ratio: float | None = None  #: with load_transfer=False: τ_f/τ_r = r (slack)
+    weights: NmpcWeights = field(default_factory=NmpcWeights)
+
+    @property
+    def horizon_m(self) -> float:
+        return float(sum(self.steps_m))
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """How the NLP is solved. The first preset is the paper's configuration."""
+
+    name: str = "paper"
+    #: "ipopt", "fatrop" (structure-exploiting interior point), "sqp" (Gauss-Newton SQP with
+    #: HPIPM, iterated to convergence) or "rti" (one such SQP step per call)
+    method: str = "ipopt"
+    max_iter: int = 50
+    tol: float = 1e-6
+    compiled: bool = False  #: C code generated and compiled (cached on disk by hash)
+    warm_start_dual: bool = False
+    ipopt_options: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+_WARM_IPOPT = {"warm_start_init_point": "yes", "mu_init": 1e-3,
+               "warm_start_bound_push": 1e-6, "warm_start_mult_bound_push": 1e-6,
+               "mu_strategy": "monotone"}
+
+#: The solver configurations compared by bench/nmpc.py, the paper's first.
+PRESETS: dict[str, SolverConfig] = {
+    "paper": SolverConfig(),
+    "ipopt-warm": SolverConfig(name="ipopt-warm", warm_start_dual=True,
+                               ipopt_options=_WARM_IPOPT),
+    "fatrop": SolverConfig(name="fatrop", method="fatrop", ipopt_options={"mu_init": 1e-2}),
+    "sqp-gn-hpipm": SolverConfig(name="sqp-gn-hpipm", method="sqp", max_iter=15, tol=1e-5),
+    "rti-hpipm": SolverConfig(name="rti-hpipm", method="rti", max_iter=1),
+    "tight": SolverConfig(name="tight", max_iter=500, tol=1e-9),
+}
