@@ -218,8 +218,13 @@ class Nmpc:
     def plan(self, x_measured: np.ndarray, s_m: float, mu_front: float,
              mu_rear: float, *, u_prev: np.ndarray | None = None) -> PlanResult:
         """Solve from the lookahead of the measured state at ``s_m``; update the plan."""
-        self.calls += 1
         x0, s0 = self.lookahead(x_measured, s_m, mu_front, mu_rear)
+        return self.solve_from(x0, s0, mu_front, mu_rear, u_prev=u_prev)
+
+    def solve_from(self, x0: np.ndarray, s0: float, mu_front: float, mu_rear: float, *,
+                   u_prev: np.ndarray | None = None) -> PlanResult:
+        """Solve the NMPC from a given initial state ``x0`` at ``s0`` (no lookahead)."""
+        self.calls += 1
         if u_prev is None:
             u_prev = self._plan_inputs(np.array([s0]))[0]
         P = fill_parameters(self.problem, x0=x0, u_prev=u_prev, s0=s0, mu_front=mu_front,
@@ -229,7 +234,7 @@ class Nmpc:
         lam_x, lam_g = self._lam if self._lam is not None else (None, None)
         w, f, lam_x, lam_g, status, iters, elapsed = self.backend.solve(w0, P, lam_x, lam_g)
         w = w * self.problem.scale
-        ok = status in SUCCESS and np.all(np.isfinite(w))
+        ok = status in SUCCESS and bool(np.all(np.isfinite(w)))
         lay = self.problem.layout
         s_nodes = node_positions(s0, self.problem.steps)
         if ok:
@@ -241,10 +246,9 @@ class Nmpc:
             self.failures += 1
             self._lam = None
         if self.plan_x is None:
-            plan_x = self.reference.states_at(s_nodes)
+            plan_s, plan_x = s_nodes, self.reference.states_at(s_nodes)
             plan_u = self.reference.inputs_at(s_nodes[:-1])
         else:
-            plan_x, plan_u = self.plan_x, self.plan_u
-        return PlanResult(status, bool(ok), iters, elapsed, f if ok else math.nan, s0,
-                          s_nodes if ok else (self.plan_s if self.plan_s is not None
-                                              else s_nodes), plan_x, plan_u)
+            plan_s, plan_x, plan_u = self.plan_s, self.plan_x, self.plan_u
+        return PlanResult(status, ok, iters, elapsed, f if ok else math.nan, s0, plan_s,
+                          plan_x, plan_u)

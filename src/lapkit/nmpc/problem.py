@@ -219,8 +219,14 @@ class NmpcProblem:
                 stage_ub.append(np.zeros(NXA))
             stage_g += [res / np.concatenate([_STATE_SCALE, _STATE_SCALE]), path,
                         accel[0] / v.steering.max_accel_radps2]
-            stage_lb += [np.zeros(2 * NX), path_lb, [-1.0]]
-            stage_ub += [np.zeros(2 * NX), path_ub, [1.0]]
+            # node 0 is the given lookahead state: its hard path rows (engine envelope, brake
+            # order) are not the optimiser's to satisfy, and interpolating the plan between
+            # nodes can put it a hair outside them
+            node_lb, node_ub = path_lb.copy(), path_ub.copy()
+            if k == 0:
+                node_lb[6:], node_ub[6:] = -np.inf, np.inf
+            stage_lb += [np.zeros(2 * NX), node_lb, [-1.0]]
+            stage_ub += [np.zeros(2 * NX), node_ub, [1.0]]
             if k == n - 1:
                 # the terminal node, evaluated on ζ_{N-1} (= x_N) with its own slacks
                 path_n, node_cost_n, mp_n = node_terms(zk, w[lay.sigma(n)], pn)

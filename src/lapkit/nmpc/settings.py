@@ -10,7 +10,7 @@ class NmpcWeights:
     """Cost weights (paper section III-A). Every running term is multiplied by its step
     ``ds_i`` [m], so the weights are per metre of horizon. Units in the comments."""
 
-    track_bound: float = 30.0  #: w_tb, on the bound violation slack², 1/m³
+    track_bound: float = 3000.0  #: w_tb, on the bound violation slack², 1/m³
     sideslip_bound: float = 3000.0  #: w_β, on the sideslip violation slack², 1/(rad² m)
     lateral_error: float = 2e-4  #: w_e, on e², 1/m³ (small: the NMPC may leave the line)
     time: float = 1.0  #: w_t, on dt = ds/ṡ, 1/m (s per metre of horizon)
