@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import pytest
 
+from lapkit.reference import ReferenceSettings, compute_reference
+from lapkit.track import load_track
 from lapkit.vehicle import load_preset
 
 
@@ -17,3 +19,22 @@ def lc500():
 def lc500_no_resistance(lc500):
     """LC 500 without drag and rolling resistance: the paper's model exactly."""
     return lc500.replace(resistance__drag_area_m2=0.0, resistance__rolling_resistance=0.0)
+
+
+@pytest.fixture(scope="session")
+def ref_cache(tmp_path_factory):
+    """A private cache directory shared by the session (also handed to CLI subprocesses)."""
+    return tmp_path_factory.mktemp("lapkit-cache")
+
+
+@pytest.fixture(scope="session")
+def thw_reference(ref_cache):
+    import os
+
+    os.environ["LAPKIT_CACHE_DIR"] = str(ref_cache)
+    track = load_track("thunderhill_west")
+    vehicle = load_preset("lc500")
+    settings = ReferenceSettings(ds_m=3.0, mu_limit=0.95)
+    reference, cached = compute_reference(track, vehicle, settings)
+    assert not cached
+    return track, vehicle, settings, reference
