@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-DEFAULT_CONFIGS = ("paper", "ipopt-warm", "fatrop")
+DEFAULT_CONFIGS = ("paper", "ipopt-warm", "fatrop", "rti-hpipm")
 
 
 def record_sequence(distance_m: float, s_start: float):

@@ -114,3 +114,34 @@ def test_short_closed_loop_stays_on_track_and_near_reference_time(setup):
     t_ref = reference.at([s0 + distance], "t_s")[0, 0] - reference.at([s0], "t_s")[0, 0]
     assert rec.t_s[-1] == pytest.approx(t_ref, rel=0.05)
     assert ctl.failures <= len(rec.results) // 4
+
+
+def test_rti_step_is_stationary_at_the_ipopt_optimum(setup):
+    """The condensed Gauss-Newton QP (IFT sensitivities of the SDIRK2 stages, HPIPM) of the
+    same NLP: at IPOPT's tightly converged solution one step must not move (KKT point)."""
+    from lapkit.nmpc.problem import fill_parameters
+    from lapkit.nmpc.rti import RealTimeIteration
+
+    track, vehicle, reference = setup
+    ctl = Nmpc(vehicle, track, reference, config=SolverConfig(name="t", tol=1e-10,
+                                                              max_iter=300))
+    s0 = 950.0
+    x0 = reference.states_at([s0])[0]
+    result = ctl.solve_from(x0, s0, *MU)
+    assert result.success
+    prob = ctl.problem
+    w = ctl._w.copy()
+    u_prev = (w * prob.scale)[prob.layout.u_prev(0)]
+    P = fill_parameters(prob, x0=x0, u_prev=u_prev, s0=s0, mu_front=MU[0], mu_rear=MU[1],
+                        track=track, reference=reference, margin_m=ctl.margin_m)
+    rti = RealTimeIteration(prob, SolverConfig(name="rti", method="rti", max_iter=1))
+    w_next, f, *_ = rti.solve(w, P)
+    moved = np.abs(w_next - w)
+    lay = prob.layout
+    for k in range(lay.n + 1):
+        assert moved[lay.X(k)].max() < 1e-5, k
+    assert f == pytest.approx(result.objective, rel=1e-6)
+    # and away from the optimum the step does move (the test can fail)
+    w_off = w.copy()
+    w_off[lay.u(3)] += 0.2
+    assert np.abs(rti.solve(w_off, P)[0] - w_off).max() > 1e-2

@@ -100,9 +100,9 @@ class Nmpc:
         self.config = PRESETS[config] if isinstance(config, str) else config
         self.problem = NmpcProblem(vehicle, self.settings)
         if self.config.method in ("sqp", "rti"):
-            from lapkit.nmpc.sqp import GaussNewtonSqp
+            from lapkit.nmpc.rti import RealTimeIteration
 
-            self.backend = GaussNewtonSqp(self.problem, self.config)
+            self.backend = RealTimeIteration(self.problem, self.config)
         else:
             self.backend = _InteriorPointBackend(self.problem, self.config)
         self.numeric = NumericModel(vehicle)

@@ -35,7 +35,7 @@ from lapkit.nmpc.settings import NmpcSettings
 from lapkit.ocp.transcription import GAMMA, sdirk2_residuals
 from lapkit.vehicle import PowertrainModel, VehicleParams
 
-NS = 4  #: slacks per node
+NS = 5  #: slacks per node: track bound, sideslip, front/rear friction, engine envelope
 ROAD = ("curvature_1pm", "grade_rad", "bank_rad", "dgrade_1pm")
 #: per-node parameter block: road (4), a_y,ff, e_min, e_max, V_ref, τ_bf,ref, τ_br,ref
 NODE_P = 10
@@ -137,54 +137,64 @@ class NmpcProblem:
         mu_f, mu_r, bb_on, lt_on = P[g0], P[g0 + 1], P[g0 + 2], P[g0 + 3]
         return ca.vertcat(mu_f, mu_r, road[0], road[1], road[2], road[3], ay, bb_on, lt_on)
 
+    def node_terms(self, xk, sig, pk, P):
+        """Path constraints (``<= 0``), least-squares cost residuals and the model parameters
+        at one node: state ``xk``, slacks ``sig``, node parameter block ``pk``."""
+        s, w8 = self.settings, self.settings.weights
+        g0 = NX + NU
+        ratio_on, ratio = P[g0 + 4], P[g0 + 5]
+        mp = self._model_p(P, pk[0:4], pk[4])
+        y = self.model.outputs(xk, mp)
+        out = {name: y[i] for i, name in enumerate(OUTPUT_NAMES)}
+        e, beta = xk[IX["e_m"]], xk[IX["sideslip_rad"]]
+        util_f = (out["fx_front_n"] ** 2 + out["fy_front_n"] ** 2) / (
+            mp[0] * out["fz_front_n"]) ** 2
+        util_r = (out["fx_rear_n"] ** 2 + out["fy_rear_n"] ** 2) / (
+            mp[1] * out["fz_rear_n"]) ** 2
+        tau_max = self.powertrain.max_drive_torque_function
+        lim2 = s.mu_limit**2
+        path = ca.vertcat(
+            e - pk[6] - sig[0],  # <= 0: left bound (soft)
+            pk[5] - e - sig[0],  # <= 0: right bound (soft)
+            beta - s.max_sideslip_rad - sig[1],
+            -s.max_sideslip_rad - beta - sig[1],
+            util_f - lim2 - sig[2],
+            util_r - lim2 - sig[3],
+            # engine envelope, softened: its gear-shift steps make a hard linearisation
+            # infeasible for SQP-type solvers; the weight makes any use negligible
+            (xk[IX["drive_torque_nm"]] - tau_max(xk[IX["rear_wheel_speed_radps"]])) / 3000.0
+            - sig[4],
+            (xk[IX["brake_torque_front_nm"]] - xk[IX["brake_torque_rear_nm"]]) / 3000.0,
+        )
+        sq = np.sqrt
+        # least-squares residuals: the node cost is their sum of squares (Gauss-Newton needs
+        # them one by one)
+        residual = ca.vertcat(
+            sq(w8.track_bound) * sig[0], sq(w8.sideslip_bound) * sig[1],
+            sq(w8.friction) * sig[2], sq(w8.friction) * sig[3],
+            sq(w8.engine_envelope) * sig[4],
+            sq(w8.lateral_error) * e,
+            sq(w8.slip_angle_front) * out["slip_angle_front_rad"],
+            sq(w8.speed) * (xk[IX["speed_mps"]] - pk[7]),
+            sq(w8.brake_torque) * (xk[IX["brake_torque_front_nm"]] - pk[8]),
+            sq(w8.brake_torque) * (xk[IX["brake_torque_rear_nm"]] - pk[9]),
+            ratio_on * sq(w8.static_brake_ratio) * (  # ratio_on is 0 or 1
+                xk[IX["brake_torque_front_nm"]] - ratio * xk[IX["brake_torque_rear_nm"]]),
+        )
+        return path, residual, mp
+
     @cached_property
     def nlp(self) -> dict:
         """``{"x", "p", "f", "g"}`` (in scaled variables) plus bounds ``lbg, ubg, lbw, ubw``."""
-        lay, s, v, w8 = self.layout, self.settings, self.vehicle, self.settings.weights
+        lay, v, w8 = self.layout, self.vehicle, self.settings.weights
         n = lay.n
         w_scaled = ca.SX.sym("w", lay.n_w)
         w = w_scaled * ca.DM(self.scale)  # the solvers see O(1) variables
         P = ca.SX.sym("P", lay.n_p)
-        g0 = NX + NU
-        ratio_on, ratio = P[g0 + 4], P[g0 + 5]
         model = self.model
-        tau_max = self.powertrain.max_drive_torque_function
-        lim2 = s.mu_limit**2
 
         def node_terms(xk, sig, pk):
-            mp = self._model_p(P, pk[0:4], pk[4])
-            y = model.outputs(xk, mp)
-            out = {name: y[i] for i, name in enumerate(OUTPUT_NAMES)}
-            e, beta = xk[IX["e_m"]], xk[IX["sideslip_rad"]]
-            util_f = (out["fx_front_n"] ** 2 + out["fy_front_n"] ** 2) / (
-                mp[0] * out["fz_front_n"]) ** 2
-            util_r = (out["fx_rear_n"] ** 2 + out["fy_rear_n"] ** 2) / (
-                mp[1] * out["fz_rear_n"]) ** 2
-            path = ca.vertcat(
-                e - pk[6] - sig[0],  # <= 0: left bound (soft)
-                pk[5] - e - sig[0],  # <= 0: right bound (soft)
-                beta - s.max_sideslip_rad - sig[1],
-                -s.max_sideslip_rad - beta - sig[1],
-                util_f - lim2 - sig[2],
-                util_r - lim2 - sig[3],
-                (xk[IX["drive_torque_nm"]] - tau_max(xk[IX["rear_wheel_speed_radps"]])) / 3000.0,
-                (xk[IX["brake_torque_front_nm"]] - xk[IX["brake_torque_rear_nm"]]) / 3000.0,
-            )
-            sq = np.sqrt
-            # least-squares residuals: the node cost is their sum of squares (Gauss-Newton
-            # needs them separately)
-            residual = ca.vertcat(
-                sq(w8.track_bound) * sig[0], sq(w8.sideslip_bound) * sig[1],
-                sq(w8.friction) * sig[2], sq(w8.friction) * sig[3],
-                sq(w8.lateral_error) * e,
-                sq(w8.slip_angle_front) * out["slip_angle_front_rad"],
-                sq(w8.speed) * (xk[IX["speed_mps"]] - pk[7]),
-                sq(w8.brake_torque) * (xk[IX["brake_torque_front_nm"]] - pk[8]),
-                sq(w8.brake_torque) * (xk[IX["brake_torque_rear_nm"]] - pk[9]),
-                ratio_on * sq(w8.static_brake_ratio) * (  # ratio_on is 0 or 1
-                    xk[IX["brake_torque_front_nm"]] - ratio * xk[IX["brake_torque_rear_nm"]]),
-            )
-            return path, residual, mp
+            return self.node_terms(xk, sig, pk, P)
 
         path_lb, path_ub = np.full(8, -np.inf), np.zeros(8)
         # Row order per stage (what fatrop's block structure expects): the dynamics of the
@@ -303,7 +313,7 @@ class NmpcProblem:
 
 _STATE_SCALE = np.array([1.0, 30.0, 0.1, 100.0, 5.0, 0.2, 3000.0, 0.2, 3000.0, 3000.0, 3000.0])
 _INPUT_SCALE = np.array([0.5, 20000.0, 40000.0, 40000.0])
-_SLACK_SCALE = np.array([0.1, 0.01, 0.01, 0.01])
+_SLACK_SCALE = np.array([0.1, 0.01, 0.01, 0.01, 0.01])
 _STAGE_STATE_SCALE = np.concatenate([_STATE_SCALE, _INPUT_SCALE])
 
 

@@ -18,6 +18,7 @@ class NmpcWeights:
     speed: float = 2e-5  #: w_V, on (V − V_ref)², s²/m³
     brake_torque: float = 2e-10  #: w_τbrake, on (τ_brake − τ_brake,ref)², 1/(N² m³)
     friction: float = 30.0  #: w_F, on the friction-circle excess slack², 1/m
+    engine_envelope: float = 1e4  #: on the (τ − τ_max)/3 kN m excess slack², 1/m
     steer_accel: float = 2e-4  #: w_δ̈, on δ̈², s⁴/(rad² m)
     drive_torque_accel: float = 1e-13  #: w_τ̈, on τ̈², s⁴/(N² m³)
     brake_rate: float = 1e-13  #: w_τ̇, on (τ̇_brake − τ̇_brake,ref)², s²/(N² m³)
@@ -79,7 +80,7 @@ PRESETS: dict[str, SolverConfig] = {
     "ipopt-warm": SolverConfig(name="ipopt-warm", warm_start_dual=True,
                                ipopt_options=_WARM_IPOPT),
     "fatrop": SolverConfig(name="fatrop", method="fatrop", ipopt_options={"mu_init": 1e-2}),
-    "sqp-gn-hpipm": SolverConfig(name="sqp-gn-hpipm", method="sqp", max_iter=15, tol=1e-5),
+    "sqp-gn-hpipm": SolverConfig(name="sqp-gn-hpipm", method="sqp", max_iter=20, tol=1e-6),
     "rti-hpipm": SolverConfig(name="rti-hpipm", method="rti", max_iter=1),
     "tight": SolverConfig(name="tight", max_iter=500, tol=1e-9),
 }
