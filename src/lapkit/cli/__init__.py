@@ -13,6 +13,7 @@ import typer
 from lapkit import __version__
 from lapkit.cli.ingest_cmd import info, ingest
 from lapkit.cli.reference_cmd import reference
+from lapkit.cli.simulate_cmd import simulate
 from lapkit.cli.track_cmd import app as track_app
 from lapkit.cli.vehicle_cmd import app as vehicle_app
 from lapkit.errors import LapkitError
@@ -31,6 +32,7 @@ app.add_typer(vehicle_app, name="vehicle")
 app.command("reference")(reference)
 app.command("ingest")(ingest)
 app.command("info")(info)
+app.command("simulate")(simulate)
 
 
 def _version(value: bool) -> None:

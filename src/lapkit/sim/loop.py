@@ -238,7 +238,7 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
     mu_f0 = vehicle.tyres.mu_front if st.mu_init is None else st.mu_init
     mu_r0 = vehicle.tyres.mu_rear if st.mu_init is None else st.mu_init
     ukf = FrictionUKF(vehicle, UkfSettings())
-    ukf.reset(xp[PX["yaw_rate_radps"]], V0, b0, mu_f0, mu_r0)
+    ukf.reset(xp[PX["yaw_rate_radps"]], V0, b0, mu_f0, mu_r0, dfz_n=float(xr[IX["dfz_n"]]))
     mu_ctl = [mu_f0, mu_r0]
 
     end_s = st.s0_m + (st.distance_m if st.distance_m is not None else st.laps * L)

@@ -1,0 +1,119 @@
+"""``lapkit simulate``: closed-loop NMPC + UKF laps (or calibration manoeuvres) on the plant,
+written as the logs a real car records."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from lapkit.cli.output import console, key_value_table
+
+
+def simulate(
+    track: str = typer.Option("thunderhill_west", "--track", help="Track name or file."),
+    vehicle: str = typer.Option("lc500", "--vehicle", help="Preset name or vehicle TOML."),
+    laps: float = typer.Option(2.0, "--laps", min=0.01, max=50, help="Laps to drive."),
+    distance: float = typer.Option(None, "--distance", min=1.0,
+                                   help="Drive this many metres instead of --laps."),
+    controller: str = typer.Option("adaptive", "--controller",
+                                   help="adaptive (UKF feeds the NMPC) or fixed."),
+    mu_init: float = typer.Option(None, "--mu-init", min=0.3, max=1.6,
+                                  help="Initial friction guess (default: the vehicle's)."),
+    mu_profile: str = typer.Option("nominal", "--mu-profile",
+                                   help="True friction: nominal, drop or a TOML table."),
+    mu_limit: float = typer.Option(0.95, "--mu-limit", min=0.1, max=1.0,
+                                   help="Fraction of the estimated friction the NMPC uses."),
+    solver: str = typer.Option("ipopt-warm", "--solver", help="NMPC solver configuration."),
+    seed: int = typer.Option(0, "--seed", help="Sensor-noise seed."),
+    manoeuvre: str = typer.Option(None, "--manoeuvre",
+                                  help="steps | ramp-steer: open-loop calibration run."),
+    output: Path = typer.Option(..., "-o", "--output",
+                                help="Log file (.mcap, .bag, .ncom, .log, NAME_ros2/)."),
+    all_formats: bool = typer.Option(False, "--all-formats",
+                                     help="Also write every other format beside it."),
+    force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
+) -> None:
+    """Drive the four-wheel plant with the NMPC (+ UKF) and write what the car logs."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from lapkit.errors import InputError
+    from lapkit.fileio import check_writable
+    from lapkit.logs import write_all, write_log
+    from lapkit.sim.friction import load_profile
+    from lapkit.sim.record import summarise, to_rundata
+    from lapkit.track import load_track
+    from lapkit.vehicle import resolve_vehicle
+
+    if controller not in ("adaptive", "fixed"):
+        raise InputError("--controller must be adaptive or fixed")
+    if manoeuvre is not None and manoeuvre not in ("steps", "ramp-steer"):
+        raise InputError("--manoeuvre must be steps or ramp-steer")
+    from lapkit.nmpc import PRESETS
+
+    if manoeuvre is None and solver not in PRESETS:
+        raise InputError(f"--solver: unknown configuration (known: {', '.join(PRESETS)})")
+    summary_path = output.with_name(output.name.rstrip("/") + ".summary.json")
+    check_writable(output, force=force)
+    check_writable(summary_path, force=force)
+    track_obj = load_track(track)
+    vehicle_obj = resolve_vehicle(vehicle)
+    profile = load_profile(mu_profile, vehicle_obj, track_obj.length_m)
+
+    columns = (TextColumn("[bold]{task.description}"), BarColumn(),
+               TextColumn("{task.fields[info]}"), TimeElapsedColumn())
+    with Progress(*columns, console=console, transient=True) as bar:
+        if manoeuvre is not None:
+            from lapkit.sim.manoeuvre import ManoeuvreSettings, simulate_manoeuvre
+
+            task = bar.add_task(f"manoeuvre {manoeuvre}", total=1.0, info="")
+
+            def report_m(d):
+                bar.update(task, completed=d["t_s"] / d["end_t_s"],
+                           info=f"t {d['t_s']:6.1f} s  V {d['speed_mps']:5.1f} m/s  "
+                                f"{d['phase']}")
+
+            result = simulate_manoeuvre(vehicle_obj, ManoeuvreSettings(kind=manoeuvre,
+                                                                       seed=seed),
+                                        friction=profile, progress=report_m)
+        else:
+            from lapkit.reference import ReferenceSettings, compute_reference
+            from lapkit.sim.loop import SimSettings, simulate_closed_loop
+
+            task = bar.add_task("reference", total=1.0, info="solving / loading the reference")
+            reference, _ = compute_reference(track_obj, vehicle_obj,
+                                             ReferenceSettings(mu_limit=mu_limit))
+            bar.update(task, description="simulate", info="building the NMPC")
+            settings = SimSettings(laps=laps, distance_m=distance, controller=controller,
+                                   mu_init=mu_init, mu_limit=mu_limit, solver=solver,
+                                   seed=seed)
+
+            def report(d):
+                bar.update(task, completed=d["s_m"] / d["end_s_m"],
+                           info=f"t {d['t_s']:6.1f} s  lap {d['lap']}  "
+                                f"V {d['speed_mps']:5.1f} m/s  solve mean "
+                                f"{d['solve_mean_ms']:5.1f} / max {d['solve_max_ms']:5.1f} ms"
+                                f"  μ̂ {d['mu_est'][0]:.3f}/{d['mu_est'][1]:.3f}")
+
+            result = simulate_closed_loop(vehicle_obj, track_obj, reference, settings,
+                                          friction=profile, progress=report)
+        bar.update(task, description="writing", info=str(output))
+        run = to_rundata(result, track_obj, vehicle_obj, seed=seed,
+                         flat=manoeuvre is not None)
+        written = [write_log(output, run, force=force)]
+        if all_formats:
+            stem = output.parent / output.name.split(".")[0]
+            for key, path in write_all(stem, run, force=True).items():
+                if Path(path) != Path(output):
+                    written.append(path)
+                del key
+    summary = summarise(result, track_obj, vehicle_obj) if manoeuvre is None else {
+        "duration_s": float(result.samples["t_s"][-1]), "manoeuvre": manoeuvre}
+    summary.update(meta={k: v for k, v in result.meta.items() if k != "plant"},
+                   friction_profile=profile.describe(), written=[str(p) for p in written])
+    summary_path.write_text(json.dumps(summary, indent=1, default=str) + "\n")
+    rows = [(k, f"{v:.4g}" if isinstance(v, float) else str(v)) for k, v in summary.items()
+            if k not in ("meta", "written")]
+    rows.append(("written", ", ".join(str(p) for p in written) + f" + {summary_path.name}"))
+    console.print(key_value_table(f"simulate {track_obj.name} · {vehicle_obj.name}", rows))

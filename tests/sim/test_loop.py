@@ -1,0 +1,100 @@
+"""A short closed-loop run (200 m of Thunderhill West) and its logs read back in every format."""
+
+from __future__ import annotations
+
+import json
+
+import can
+import cantools
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from rosbags.highlevel import AnyReader
+
+from lapkit.logs import msgdefs, ncom, write_all
+from lapkit.logs.dbc import shipped_dbc_path
+from lapkit.sim.loop import SimSettings, simulate_closed_loop
+from lapkit.sim.record import summarise, to_rundata
+
+
+@pytest.fixture(scope="module")
+def short_run(thw_reference):
+    track, vehicle, _, reference = thw_reference
+    result = simulate_closed_loop(vehicle, track, reference,
+                                  SimSettings(distance_m=200.0, seed=3))
+    return track, vehicle, result
+
+
+@pytest.fixture(scope="module")
+def written(short_run, tmp_path_factory):
+    track, vehicle, result = short_run
+    run = to_rundata(result, track, vehicle, seed=3)
+    return run, write_all(tmp_path_factory.mktemp("sim") / "short", run)
+
+
+def test_short_run_stays_on_track_and_records_solves(short_run):
+    track, vehicle, result = short_run
+    summary = summarise(result, track, vehicle)
+    assert summary["completed"] and summary["distance_m"] >= 199.9
+    assert summary["outside_track_pct"] == 0.0
+    n = result.solves["t_s"].size
+    assert n == pytest.approx(result.samples["t_s"][-1] * 20.0, abs=2)  # 20 Hz
+    assert set(result.solves) >= {"solve_time_s", "iterations", "status", "success"}
+    assert np.all(result.solves["solve_time_s"] > 0)
+    assert np.mean(result.solves["success"]) > 0.9
+    assert result.ukf["t_s"].size == pytest.approx(result.samples["t_s"][-1] * 62.5, abs=2)
+    assert np.diff(result.samples["t_s"]) == pytest.approx(0.01)
+
+
+def test_mcap_reads_with_mcap_and_cantools(written):
+    run, paths = written
+    db = cantools.database.load_file(str(shipped_dbc_path()))
+    counts: dict[str, int] = {}
+    steer = []
+    with open(paths["mcap"], "rb") as f:
+        reader = make_reader(f)
+        for _, ch, msg in reader.iter_messages():
+            counts[ch.topic] = counts.get(ch.topic, 0) + 1
+            if ch.topic == "/lapkit/controller" and counts[ch.topic] == 1:
+                row = json.loads(msg.data)
+                assert {"solve_time_s", "iterations", "status", "mu_front_est"} <= set(row)
+    for topic in ("/ins/imu", "/ins/nav_sat_fix", "/ins/velocity", "/ins/odometry",
+                  "/ins/ncom"):
+        assert counts[topic] == run.n
+    assert counts["/lapkit/truth"] > 0 and counts["/lapkit/controller"] > 0
+    # CAN frames: decode the steering feedback with cantools
+    with AnyReader([paths["ros2_mcap"]], default_typestore=msgdefs.typestore_ros2()) as r:
+        conn = next(c for c in r.connections if c.topic == "/can/rx")
+        for _, _, raw in r.messages([conn]):
+            m = r.deserialize(raw, conn.msgtype)
+            if m.id == 0x200:
+                steer.append(db.decode_message(m.id, bytes(m.data))["ROADWHEEL_ANGLE"])
+    assert len(steer) == run.n
+    np.testing.assert_allclose(steer, run.roadwheel_angle_rad, atol=1e-4)
+
+
+@pytest.mark.parametrize("key", ["bag", "ros2_sqlite3", "ros2_mcap"])
+def test_bags_open_with_anyreader(written, key):
+    run, paths = written
+    with AnyReader([paths[key]], default_typestore=msgdefs.typestore_ros2()) as r:
+        counts = {c.topic: c.msgcount for c in r.connections}
+        conn = next(c for c in r.connections if c.topic == "/ins/nav_sat_fix")
+        lat = [r.deserialize(raw, conn.msgtype).latitude for _, _, raw in r.messages([conn])]
+    assert counts["/ins/imu"] == run.n and counts["/lapkit/controller"] > 0
+    np.testing.assert_allclose(lat, run.lat_deg, atol=1e-12)
+    assert 39.5 < np.mean(lat) < 39.6  # Thunderhill, California
+
+
+def test_ncom_and_candump_read_back(written):
+    run, paths = written
+    cols, stats = ncom.decode_stream(open(paths["ncom"], "rb").read())
+    lat = next(v for k, v in cols.items() if "lat" in k)
+    assert lat.size == run.n
+    np.testing.assert_allclose(np.degrees(lat) if np.nanmax(np.abs(lat)) < 3.2 else lat,
+                               run.lat_deg, atol=1e-9)
+    frames = list(can.LogReader(str(paths["candump"])))
+    db = cantools.database.load_file(str(shipped_dbc_path()))
+    wheel = [db.decode_message(f.arbitration_id, f.data) for f in frames
+             if f.arbitration_id == 0x201]
+    assert len(wheel) == pytest.approx(run.n / 2, abs=2)  # 50 Hz
+    assert wheel[10]["WHEEL_SPEED_RL"] == pytest.approx(run.wheel_speed_radps[20, 2], abs=0.02)
