@@ -87,7 +87,7 @@ def test_bags_open_with_anyreader(written, key):
 
 def test_ncom_and_candump_read_back(written):
     run, paths = written
-    cols, stats = ncom.decode_stream(open(paths["ncom"], "rb").read())
+    cols, _stats = ncom.decode_stream(paths["ncom"].read_bytes())
     lat = next(v for k, v in cols.items() if "lat" in k)
     assert lat.size == run.n
     np.testing.assert_allclose(np.degrees(lat) if np.nanmax(np.abs(lat)) < 3.2 else lat,

@@ -52,7 +52,7 @@ def test_manoeuvre_log_has_pitch_and_truth(steps, lc500, tmp_path):
     path = write_log(tmp_path / "steps.mcap", run)
     truth = 0
     with open(path, "rb") as f:
-        for _, ch, msg in make_reader(f).iter_messages(topics=["/lapkit/truth"]):
+        for _, _ch, msg in make_reader(f).iter_messages(topics=["/lapkit/truth"]):
             truth += 1
             row = json.loads(msg.data)
     assert truth == pytest.approx(run.n / 5, abs=1)
