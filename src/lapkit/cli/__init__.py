@@ -21,7 +21,8 @@ from lapkit.errors import LapkitError
 app = typer.Typer(
     name="lapkit",
     help="Offline reproduction of an adaptive NMPC + UKF friction estimator for cars driven at "
-    "the limits of handling: tracks, vehicle model, and (soon) logs, references and replays.",
+    "the limits of handling: tracks, vehicle model, minimum-time references, a closed-loop "
+    "simulator that writes real-format logs, and their ingestion into session tables.",
     no_args_is_help=True,
     rich_markup_mode="rich",
     pretty_exceptions_enable=False,
