@@ -128,7 +128,9 @@ def lap_times(result) -> list[float]:
     t, s = result.samples["t_s"], result.samples["s_m"]
     L = result.meta["length_m"]
     s0 = result.meta.get("s0_m", 0.0)
-    n_laps = int((s[-1] - s0) // L + 1e-9)
+    # the loop stops at the first 2 ms step past the end; the last 100 Hz sample may be a
+    # few centimetres short of it, so allow 1 m
+    n_laps = int((s[-1] - s0 + 1.0) // L)
     crossings = [float(np.interp(s0 + k * L, s, t)) for k in range(n_laps + 1)]
     return [b - a for a, b in itertools.pairwise(crossings)]
 
