@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
 from lapkit.codegen import compile_dependencies, problem_hash
-from lapkit.model import INPUT_NAMES, IX, NX, STATE_NAMES, NumericModel, default_parameters
+from lapkit.model import INPUT_NAMES, IX, NU, NX, STATE_NAMES, NumericModel, default_parameters
 from lapkit.nmpc.problem import NmpcProblem, fill_parameters, node_positions
 from lapkit.nmpc.settings import PRESETS, NmpcSettings, SolverConfig
 
@@ -110,35 +111,54 @@ class Nmpc:
         self.plan_s: np.ndarray | None = None
         self.plan_x: np.ndarray | None = None
         self.plan_u: np.ndarray | None = None
+        #: the plans in force, newest first (the previous one covers the lookahead gap)
+        self._plans: deque[tuple[np.ndarray, np.ndarray, np.ndarray]] = deque(maxlen=3)
         self._w: np.ndarray | None = None
         self._lam: tuple[np.ndarray, np.ndarray] | None = None
         self.failures = 0
         self.calls = 0
 
     # -- the plan as a function of s -----------------------------------------------------------
-    def _plan_states(self, s: np.ndarray) -> np.ndarray:
-        if self.plan_s is None or s.max() > self.plan_s[-1] or s.min() < self.plan_s[0]:
-            inside = self.plan_s is not None
-            out = self.reference.states_at(s)
-            if inside:
-                mask = (s >= self.plan_s[0]) & (s <= self.plan_s[-1])
-                out[mask] = self._interp_plan(s[mask])
-            return out
-        return self._interp_plan(s)
+    # A new plan starts at the lookahead point, ~50 ms ahead of the car; until the car gets
+    # there the previous plan is the one in force (paper III-B-1). So the plans are kept
+    # newest first and each s is served by the newest plan that covers it, else the reference.
+    def _covering(self, s: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                        np.ndarray]]:
+        free = np.ones(len(s), dtype=bool)
+        parts = []
+        for plan_s, plan_x, plan_u in self._plans:
+            mask = free & (s >= plan_s[0]) & (s <= plan_s[-1])
+            if np.any(mask):
+                parts.append((mask, plan_s, plan_x, plan_u))
+                free &= ~mask
+        parts.append((free, None, None, None))
+        return parts
 
-    def _interp_plan(self, s: np.ndarray) -> np.ndarray:
-        return np.column_stack([np.interp(s, self.plan_s, self.plan_x[:, j])
-                                for j in range(NX)])
+    def _plan_states(self, s: np.ndarray) -> np.ndarray:
+        s = np.asarray(s, dtype=float)
+        out = np.empty((len(s), NX))
+        for mask, plan_s, plan_x, _ in self._covering(s):
+            if not np.any(mask):
+                continue
+            if plan_s is None:
+                out[mask] = self.reference.states_at(s[mask])
+            else:
+                out[mask] = np.column_stack([np.interp(s[mask], plan_s, plan_x[:, j])
+                                             for j in range(NX)])
+        return out
 
     def _plan_inputs(self, s: np.ndarray) -> np.ndarray:
-        if self.plan_s is None:
-            return self.reference.inputs_at(s)
-        idx = np.clip(np.searchsorted(self.plan_s, s, side="right") - 1, 0, len(self.plan_u) - 1)
-        out = self.plan_u[idx]
-        beyond = s > self.plan_s[-1]
-        if np.any(beyond):
-            out = out.copy()
-            out[beyond] = self.reference.inputs_at(s[beyond])
+        s = np.asarray(s, dtype=float)
+        out = np.empty((len(s), NU))
+        for mask, plan_s, _, plan_u in self._covering(s):
+            if not np.any(mask):
+                continue
+            if plan_s is None:
+                out[mask] = self.reference.inputs_at(s[mask])
+            else:
+                idx = np.clip(np.searchsorted(plan_s, s[mask], side="right") - 1, 0,
+                              len(plan_u) - 1)
+                out[mask] = plan_u[idx]
         return out
 
     def command(self, s_m: float) -> dict[str, float]:
@@ -242,6 +262,7 @@ class Nmpc:
             self.plan_s = s_nodes
             self.plan_x = np.vstack([w[lay.x(k)] for k in range(lay.n + 1)])
             self.plan_u = np.vstack([w[lay.u(k)] for k in range(lay.n)])
+            self._plans.appendleft((self.plan_s, self.plan_x, self.plan_u))
         else:
             self.failures += 1
             self._lam = None
