@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -70,6 +70,7 @@ class ReferenceSettings:
     threads: int = 2  #: CasADi map parallelism for function/derivative evaluation
     ipopt_options: dict = field(default_factory=dict)  #: extra IPOPT options (overrides)
     initial_guess: str = "point_mass"  #: "point_mass" racing line, or "qss" on the centreline
+    coarse_to_fine: bool = True  #: below 4.5 m, first solve at twice the step (faster)
     tol: float = 1e-6
 
     def to_dict(self) -> dict:
@@ -246,9 +247,39 @@ def initial_guess(track, vehicle: VehicleParams, settings: ReferenceSettings, s:
 
 def solve_min_time(track, vehicle: VehicleParams, settings: ReferenceSettings, *,
                    progress: Callable[[int, float], None] | None = None) -> SolveOutcome:
-    """Build and solve the periodic minimum-time OCP on a closed track."""
+    """Build and solve the periodic minimum-time OCP on a closed track.
+
+    With ``settings.coarse_to_fine`` (default) a grid finer than 4.5 m is first solved at
+    twice the step; that solution, interpolated, starts the fine solve (with a small initial
+    barrier parameter), which then needs far fewer iterations. The reported iterations and
+    wall time cover both solves.
+    """
     if not track.closed:
         raise LapkitError(f"track '{track.name}' is not a closed lap; the reference needs one")
+    if not (settings.coarse_to_fine and settings.ds_m < 4.5):
+        return _solve(track, vehicle, settings, progress=progress)
+    start = time.perf_counter()
+    coarse_settings = replace(settings, ds_m=2.0 * settings.ds_m, coarse_to_fine=False)
+    coarse = _solve(track, vehicle, coarse_settings, progress=progress)
+    fine_settings = replace(settings, ipopt_options={"mu_init": 1e-3,
+                                                     **settings.ipopt_options})
+    offset = coarse.iterations
+
+    def fine_progress(iteration: int, objective: float) -> None:
+        if progress is not None:
+            progress(offset + iteration, objective)
+
+    fine = _solve(track, vehicle, fine_settings, progress=fine_progress, warm=coarse)
+    return replace(fine, iterations=coarse.iterations + fine.iterations,
+                   wall_time_s=time.perf_counter() - start,
+                   initial_guess=f"{coarse.initial_guess}, then the ds {coarse_settings.ds_m:g} m "
+                                 "solution")
+
+
+def _solve(track, vehicle: VehicleParams, settings: ReferenceSettings, *,
+           progress: Callable[[int, float], None] | None = None,
+           warm: SolveOutcome | None = None) -> SolveOutcome:
+    """One IPOPT solve on the grid of ``settings.ds_m`` (from ``warm`` if given)."""
     start = time.perf_counter()
     n = max(round(track.length_m / settings.ds_m), 20)
     h = track.length_m / n
@@ -348,10 +379,16 @@ def solve_min_time(track, vehicle: VehicleParams, settings: ReferenceSettings, *
     lbg[path_rows + 3] = 0.0
     ubg[path_rows + 3] = np.inf
 
-    x_guess, u_guess, guess_kind = initial_guess(track, vehicle, settings, s,
-                                                 p_node[:, [IP[k] for k in TRACK_FIELDS]])
+    if warm is None:
+        x_guess, u_guess, guess_kind = initial_guess(track, vehicle, settings, s,
+                                                     p_node[:, [IP[k] for k in TRACK_FIELDS]])
+    else:
+        x_guess, u_guess = _interpolate_periodic(warm, s, track.length_m)
+        guess_kind = "coarse"
     x_guess = np.clip(x_guess, lbx, ubx)
-    xi_guess = 0.5 * (x_guess + np.roll(x_guess, -1, axis=0))
+    xi_guess = np.clip(_interpolate_periodic(warm, s + GAMMA * h, track.length_m)[0]
+                       if warm is not None
+                       else 0.5 * (x_guess + np.roll(x_guess, -1, axis=0)), lbx, ubx)
     w0 = np.concatenate([(x_guess / STATE_SCALE).ravel(), (xi_guess / STATE_SCALE).ravel(),
                          (u_guess / INPUT_SCALE).ravel()])
 
@@ -395,6 +432,16 @@ def solve_min_time(track, vehicle: VehicleParams, settings: ReferenceSettings, *
             f"{outcome.iterations} iterations); worst violation at s = {s[worst]:.0f} m",
             status=status, worst_s_m=float(s[worst]))
     return outcome
+
+
+def _interpolate_periodic(outcome: SolveOutcome, s: np.ndarray, length_m: float):
+    """States (linear) and inputs (piecewise constant) of a solution at arc lengths ``s``."""
+    grid = np.append(outcome.s_m, length_m)
+    sw = np.mod(s, length_m)
+    x = np.column_stack([np.interp(sw, grid, np.append(col, col[0]))
+                         for col in outcome.states.T])
+    idx = np.clip(np.searchsorted(outcome.s_m, sw, side="right") - 1, 0, len(outcome.s_m) - 1)
+    return x, outcome.inputs[idx]
 
 
 def _state_bounds(vehicle: VehicleParams, settings: ReferenceSettings):
