@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import pytest
 
+from lapkit.logs import write_all
+from lapkit.logs.synthetic import make_run
 from lapkit.reference import ReferenceSettings, compute_reference
 from lapkit.track import load_track
 from lapkit.vehicle import load_preset
@@ -38,3 +40,20 @@ def thw_reference(ref_cache):
     reference, cached = compute_reference(track, vehicle, settings)
     assert not cached
     return track, vehicle, settings, reference
+
+
+# -- a synthetic run written in every format (tests/logs and tests/ingest), once per session --
+@pytest.fixture(scope="session")
+def track():
+    return load_track("thunderhill_west")
+
+
+@pytest.fixture(scope="session")
+def synthetic(track):
+    """80 s from 150 m before the line: one complete lap plus a bit."""
+    return make_run(track, duration_s=80.0, s0_m=track.length_m - 150.0, seed=3)
+
+
+@pytest.fixture(scope="session")
+def written(synthetic, tmp_path_factory):
+    return write_all(tmp_path_factory.mktemp("logs") / "run", synthetic.run)

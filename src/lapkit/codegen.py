@@ -37,24 +37,24 @@ def problem_hash(*functions: ca.Function, extra: str = "") -> str:
     return digest.hexdigest()[:20]
 
 
-def compile_dependencies(solver: ca.Function, name: str, key: str) -> Path:
-    """Generate ``solver``'s dependencies as C, compile, cache; return the .so path."""
+def _compile_cached(name: str, key: str, generate, flags: tuple[str, ...]) -> Path:
+    """``generate()`` writes ``<name>.c`` in the current directory; compile it to the cache."""
     target = codegen_dir() / f"{name}-{key}.so"
     if target.is_file():
         return target
     compiler = shutil.which("gcc") or shutil.which("cc")
     if compiler is None:
-        raise LapkitError("no C compiler (gcc/cc) found; use an uncompiled solver config")
+        raise LapkitError("no C compiler (gcc/cc) found; use an uncompiled configuration")
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="lapkit-codegen-") as tmp:
         cwd = os.getcwd()
         try:
             os.chdir(tmp)
-            solver.generate_dependencies(f"{name}.c")
+            generate()
         finally:
             os.chdir(cwd)
         built = Path(tmp) / f"{name}.so"
-        result = subprocess.run([compiler, *CFLAGS, str(Path(tmp) / f"{name}.c"), "-o",
+        result = subprocess.run([compiler, *flags, str(Path(tmp) / f"{name}.c"), "-o",
                                  str(built), "-lm"], capture_output=True, text=True)
         if result.returncode != 0:
             raise LapkitError(f"compiling {name}.c failed: {result.stderr.strip()[:300]}")
@@ -62,3 +62,22 @@ def compile_dependencies(solver: ca.Function, name: str, key: str) -> Path:
         shutil.copyfile(built, partial)
         os.replace(partial, target)
     return target
+
+
+def compile_dependencies(solver: ca.Function, name: str, key: str) -> Path:
+    """Generate ``solver``'s dependencies (an nlpsol's functions) as C, compile, cache."""
+    return _compile_cached(name, key, lambda: solver.generate_dependencies(f"{name}.c"),
+                           CFLAGS)
+
+
+def compiled_function(fn: ca.Function, name: str, *, extra: str = "",
+                      flags: tuple[str, ...] = ("-O1", "-fPIC", "-shared")) -> ca.Function:
+    """``fn`` compiled to C (cached by its hash) and loaded back as an external Function."""
+
+    def generate() -> None:
+        cg = ca.CodeGenerator(f"{name}.c")
+        cg.add(fn)
+        cg.generate()
+
+    so = _compile_cached(name, problem_hash(fn, extra=extra + " ".join(flags)), generate, flags)
+    return ca.external(fn.name(), str(so))

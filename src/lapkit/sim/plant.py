@@ -348,34 +348,6 @@ class CompiledStep:
 
 
 def _compiled(fn: ca.Function) -> ca.Function:
-    import os
-    import shutil
-    import subprocess
-    import tempfile
-    from pathlib import Path
+    from lapkit.codegen import compiled_function
 
-    from lapkit.codegen import codegen_dir, problem_hash
-
-    key = problem_hash(fn, extra="lapkit-sim-plant")
-    target = codegen_dir() / f"lapkit_plant-{key}.so"
-    if not target.is_file():
-        compiler = shutil.which("gcc") or shutil.which("cc")
-        if compiler is None:
-            raise RuntimeError("no C compiler")
-        target.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(prefix="lapkit-plant-") as tmp:
-            cwd = os.getcwd()
-            try:
-                os.chdir(tmp)
-                cg = ca.CodeGenerator("lapkit_plant.c")
-                cg.add(fn)
-                cg.generate()
-            finally:
-                os.chdir(cwd)
-            built = Path(tmp) / "lapkit_plant.so"
-            subprocess.run([compiler, "-O1", "-fPIC", "-shared", str(Path(tmp) / "lapkit_plant.c"),
-                            "-o", str(built), "-lm"], check=True, capture_output=True)
-            part = target.with_suffix(f".{os.getpid()}.part")
-            shutil.copyfile(built, part)
-            os.replace(part, target)
-    return ca.external(fn.name(), str(target))
+    return compiled_function(fn, "lapkit_plant", extra="lapkit-sim-plant")
