@@ -8,12 +8,12 @@ rosbag2_bagfile_information:
   - duration:
       nanoseconds: 4612999872
     message_count: 5047
-    path: .excerpt_ros2.l165ky0x.db3
+    path: excerpt_ros2.db3
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
   message_count: 5047
   relative_file_paths:
-  - .excerpt_ros2.l165ky0x.db3
+  - excerpt_ros2.db3
   ros_distro: rosbags
   starting_time:
     nanoseconds_since_epoch: 1700000000000000000

@@ -8,12 +8,12 @@ rosbag2_bagfile_information:
   - duration:
       nanoseconds: 4612999872
     message_count: 5047
-    path: .excerpt_ros2mcap.bgrlgqm0.mcap
+    path: excerpt_ros2mcap.mcap
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
   message_count: 5047
   relative_file_paths:
-  - .excerpt_ros2mcap.bgrlgqm0.mcap
+  - excerpt_ros2mcap.mcap
   ros_distro: rosbags
   starting_time:
     nanoseconds_since_epoch: 1700000000000000000

@@ -46,6 +46,10 @@ def test_bags_open_with_rosbags(written, synthetic, key):
     assert counts["/ins/imu"] == synthetic.run.n and counts["/lapkit/controller"] > 0
     vx = np.array([m.twist.linear.x for m in msgs])
     assert np.max(np.abs(vx - synthetic.run.vel_body_mps[:, 0])) == 0.0
+    if key.startswith("ros2"):  # the storage file carries the bag's name, not a temp name
+        folder = written[key]
+        files = sorted(p.name for p in folder.iterdir() if p.name != "metadata.yaml")
+        assert files == [f"{folder.name}.{'db3' if key == 'ros2_sqlite3' else 'mcap'}"]
 
 
 @pytest.mark.parametrize("suffix", [".log", ".asc", ".blf"])

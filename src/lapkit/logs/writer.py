@@ -419,6 +419,19 @@ def write_rosbag1(path: str | Path, run: RunData, *, force: bool = False, dbc=No
     return target
 
 
+def _rename_bag_files(folder: Path, name: str) -> None:
+    """rosbags names the storage file after the (temporary) folder: give it the final name
+    and point ``metadata.yaml`` at it."""
+    meta = folder / "metadata.yaml"
+    text = meta.read_text(encoding="utf-8")
+    for child in folder.iterdir():
+        if child.name.startswith(folder.name):
+            new = name + child.name[len(folder.name):]
+            child.rename(folder / new)
+            text = text.replace(child.name, new)
+    meta.write_text(text, encoding="utf-8")
+
+
 def write_rosbag2(path: str | Path, run: RunData, *, storage: str = "sqlite3",
                   force: bool = False, dbc=None) -> Path:
     """ROS 2 bag folder (rosbags writer, bag version 9) with ``sqlite3`` or ``mcap`` storage."""
@@ -446,6 +459,7 @@ def write_rosbag2(path: str | Path, run: RunData, *, storage: str = "sqlite3",
             t, which, index = _merged(streams)
             for tn, k, i in zip(t.tolist(), which.tolist(), index.tolist(), strict=True):
                 w.write(conns[k], tn, streams[k].raws[i])
+        _rename_bag_files(tmp, target.name)
         if target.exists():
             shutil.rmtree(target) if target.is_dir() else target.unlink()
         os.replace(tmp, target)
