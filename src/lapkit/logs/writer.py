@@ -407,16 +407,22 @@ def write_rosbag1(path: str | Path, run: RunData, *, force: bool = False, dbc=No
     with atomic_path(target, force=force) as tmp:
         tmp.unlink()
         with Writer(tmp) as w:
-            conns = []
-            for s in streams:
-                if s.msgtype == "json":
-                    s.raws = _string_msgs(s.raws, ros1=True)
-                    s.msgtype = md.STRING
-                conns.append(w.add_connection(s.topic, s.msgtype, typestore=ts))
-            t, which, index = _merged(streams)
-            for tn, k, i in zip(t.tolist(), which.tolist(), index.tolist(), strict=True):
-                w.write(conns[k], tn, streams[k].raws[i])
+            _write_bag_messages(w, streams, ts, ros1=True)
     return target
+
+
+def _write_bag_messages(writer, streams, typestore, *, ros1: bool) -> None:
+    """Add a connection per stream (JSON as std_msgs/String) and write all messages in time
+    order through a rosbags ROS 1 or ROS 2 writer."""
+    conns = []
+    for s in streams:
+        if s.msgtype == "json":
+            s.raws = _string_msgs(s.raws, ros1=ros1)
+            s.msgtype = md.STRING
+        conns.append(writer.add_connection(s.topic, s.msgtype, typestore=typestore))
+    t, which, index = _merged(streams)
+    for tn, k, i in zip(t.tolist(), which.tolist(), index.tolist(), strict=True):
+        writer.write(conns[k], tn, streams[k].raws[i])
 
 
 def _rename_bag_files(folder: Path, name: str) -> None:
@@ -450,15 +456,7 @@ def write_rosbag2(path: str | Path, run: RunData, *, storage: str = "sqlite3",
     tmp.rmdir()
     try:
         with Writer(tmp, version=9, storage_plugin=plugin) as w:
-            conns = []
-            for s in streams:
-                if s.msgtype == "json":
-                    s.raws = _string_msgs(s.raws, ros1=False)
-                    s.msgtype = md.STRING
-                conns.append(w.add_connection(s.topic, s.msgtype, typestore=ts))
-            t, which, index = _merged(streams)
-            for tn, k, i in zip(t.tolist(), which.tolist(), index.tolist(), strict=True):
-                w.write(conns[k], tn, streams[k].raws[i])
+            _write_bag_messages(w, streams, ts, ros1=False)
         _rename_bag_files(tmp, target.name)
         if target.exists():
             shutil.rmtree(target) if target.is_dir() else target.unlink()

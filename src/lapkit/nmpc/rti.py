@@ -29,7 +29,7 @@ import numpy as np
 from lapkit.model import IX, NU, NX
 from lapkit.nmpc.problem import NS, NXA, NmpcProblem
 from lapkit.nmpc.settings import SolverConfig
-from lapkit.ocp.transcription import GAMMA
+from lapkit.ocp.transcription import GAMMA, sdirk2_residuals
 
 NEWTON_ITERATIONS = 3
 HESSIAN_EPS = 1e-3
@@ -78,11 +78,9 @@ class RealTimeIteration:
             o = offsets[k] + NXA
             return d[o:o + self.nv[k]]
 
-        g0 = NX + NU
 
         def mparams(road, ay):
-            return ca.vertcat(P[g0], P[g0 + 1], road[0], road[1], road[2], road[3], ay,
-                              P[g0 + 2], P[g0 + 3])
+            return prob._model_p(P, road, ay)
 
         def node(xk, sig, pk):
             return prob.node_terms(xk, sig, pk, P)
@@ -98,9 +96,9 @@ class RealTimeIteration:
                              [ca.jacobian(fs(zz, uu_, pp_), zz)])
 
         def stage_residuals(xk, uk, xi, ze, ps, pe, h):
-            r1 = xi - xk - GAMMA * h * fs(xi, uk, ps)
-            r2 = ze - xk - (1.0 - GAMMA) / GAMMA * (xi - xk) - GAMMA * h * fs(ze, uk, pe)
-            return r1, r2
+            # the transcription's own residuals, split into stage and end rows
+            res = sdirk2_residuals(fs, xk, xi, ze, uk, ps, pe, h)
+            return res[:NX], res[NX:]
 
         # Newton iterations (values only) on each stage
         xi_it, ze_it = newton_xi, newton_ze
