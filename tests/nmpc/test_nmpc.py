@@ -111,10 +111,13 @@ def test_short_closed_loop_stays_on_track_and_near_reference_time(setup):
     wl, wr = track.at(np.asarray(rec.s_m), "width_left_m", "width_right_m")
     e = states[:, IX["e_m"]]
     assert np.all(e < wl) and np.all(e > -wr)  # on the asphalt
+    # and within the NMPC's own soft bound (half the body width + 0.2 m) to 5 cm
+    m = ctl.margin_m
+    assert np.all(e < wl - m + 0.05) and np.all(e > -(wr - m) - 0.05)
     t_ref = reference.at([s0 + distance], "t_s")[0, 0] - reference.at([s0], "t_s")[0, 0]
-    # open issue (docs/nmpc.md): here the NMPC's own plans brake where the reference does not
-    # and the segment takes ~16 % longer; this guards against it getting worse
-    assert t_ref < rec.t_s[-1] < 1.2 * t_ref
+    # the reference keeps 0.2 m more from the edges (the tracking buffer, docs/reference.md),
+    # so the NMPC may be a little faster; without the buffer this segment took 16 % longer
+    assert 0.97 * t_ref < rec.t_s[-1] < 1.02 * t_ref
     assert ctl.failures <= len(rec.results) // 10
 
 

@@ -53,7 +53,12 @@ class ReferenceSettings:
     mu_limit: float = 0.95
     mu_front: float | None = None  #: None: the vehicle's nominal value
     mu_rear: float | None = None
-    edge_clearance_m: float = 0.2  #: kept from the edge in addition to half the body width
+    #: kept from the edge in addition to half the body width. 0.2 m more than the NMPC's
+    #: (``NmpcSettings.edge_clearance_m``): a tracking buffer. A reference that rides the
+    #: NMPC's own bound leaves no room for tracking error; the closed loop then pays every
+    #: centimetre beyond it with a brake-pulse correction (16 % slower over s 1000–1150 m of
+    #: Thunderhill West; 0.7 % faster than the reference with the buffer, docs/reference.md).
+    edge_clearance_m: float = 0.4
     tau_bb: bool = True
     load_transfer: bool = True
     max_sideslip_rad: float = 0.25
