@@ -143,13 +143,16 @@ def resample_spline(xy: FloatArray, closed: bool, step: float) -> FloatArray:
     the points, parameterised by chord length (smooth across uneven gaps, unlike linear)."""
     t, total = chord_param(xy, closed)
     cs = spline(t, xy, closed, total)
+    return cs(uniform_grid(total, step, closed, min_open_intervals=3))
+
+
+def uniform_grid(total: float, step: float, closed: bool, *,
+                 min_open_intervals: int = 2) -> FloatArray:
+    """Points ``0 … total`` at (almost) ``step`` spacing: a closed lap without the repeat at
+    ``total`` (at least 8 points), an open line with both ends."""
     if closed:
-        n = max(round(total / step), 8)
-        tn = np.linspace(0.0, total, n, endpoint=False)
-    else:
-        n = max(round(total / step), 3)
-        tn = np.linspace(0.0, total, n + 1)
-    return cs(tn)
+        return np.linspace(0.0, total, max(round(total / step), 8), endpoint=False)
+    return np.linspace(0.0, total, max(round(total / step), min_open_intervals) + 1)
 
 
 def spline(s: FloatArray, values: FloatArray, closed: bool, period: float) -> CubicSpline:
@@ -205,12 +208,7 @@ def arclength_resample(
             knots = t
         t_fine, s_fine = spline_arclength(cs, knots)
         length = float(s_fine[-1])
-        if closed:
-            n = max(round(length / ds), 8)
-            s_new = np.linspace(0.0, length, n, endpoint=False)
-        else:
-            n = max(round(length / ds), 2)
-            s_new = np.linspace(0.0, length, n + 1)
+        s_new = uniform_grid(length, ds, closed)
         t_new = np.interp(s_new, s_fine, t_fine)
         pts = cs(t_new)
     return pts, length
