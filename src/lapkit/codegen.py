@@ -1,9 +1,11 @@
 """Compiled CasADi artefacts, cached on disk by a hash of the problem.
 
 Generating and compiling the C code of an NLP's functions (objective, constraints and their
-derivatives) takes tens of seconds; the result depends only on the symbolic problem, so it is
-stored as ``$LAPKIT_CACHE_DIR/codegen/<name>-<hash>.so`` and loaded on later runs. The hash
-covers the serialized CasADi function, the CasADi version and the compiler flags.
+derivatives) takes a minute or more; the result depends only on the symbolic problem, so it
+is stored as ``$LAPKIT_CACHE_DIR/codegen/<name>-<hash>.so`` and loaded on later runs. The
+hash covers the serialized CasADi function, the CasADi version and the compiler flags. Where
+no C compiler is found the callers fall back to CasADi's interpreted functions with a
+one-line :class:`CompileWarning`.
 """
 
 from __future__ import annotations
@@ -13,13 +15,34 @@ import os
 import shutil
 import subprocess
 import tempfile
+import warnings
 from pathlib import Path
 
 import casadi as ca
 
 from lapkit.errors import LapkitError
 
+#: flags of the NLP solvers' functions (compile_dependencies)
 CFLAGS = ("-O2", "-fPIC", "-shared", "-march=native")
+#: part of every hash since the cache's first version (kept so that existing entries stay valid;
+#: the flags actually used are hashed through ``extra`` as well)
+_HASH_SALT = "-O2 -fPIC -shared -march=native"
+
+
+class NoCompilerError(LapkitError):
+    """No C compiler on the PATH."""
+
+
+class CompileWarning(UserWarning):
+    """A compiled configuration runs uncompiled (no compiler, or the compile failed)."""
+
+
+def find_compiler() -> str | None:
+    """The C compiler used for generated code (``$CC``, else gcc, else cc), or None."""
+    for candidate in (os.environ.get("CC"), "gcc", "cc"):
+        if candidate and shutil.which(candidate):
+            return shutil.which(candidate)
+    return None
 
 
 def codegen_dir() -> Path:
@@ -30,22 +53,25 @@ def codegen_dir() -> Path:
 def problem_hash(*functions: ca.Function, extra: str = "") -> str:
     digest = hashlib.sha256()
     digest.update(ca.__version__.encode())
-    digest.update(" ".join(CFLAGS).encode())
+    digest.update(_HASH_SALT.encode())
     digest.update(extra.encode())
     for fn in functions:
         digest.update(fn.serialize().encode())
     return digest.hexdigest()[:20]
 
 
+def cached_path(name: str, key: str) -> Path:
+    """Where the compiled library of ``name`` with hash ``key`` is (or will be) stored."""
+    return codegen_dir() / f"{name}-{key}.so"
+
+
 def _compile_cached(name: str, key: str, generate, flags: tuple[str, ...]) -> Path:
     """``generate()`` writes ``<name>.c`` in the current directory; compile it to the cache."""
-    target = codegen_dir() / f"{name}-{key}.so"
+    target = cached_path(name, key)
     if target.is_file():
         return target
-    compiler = shutil.which("gcc") or shutil.which("cc")
-    if compiler is None:
-        raise LapkitError("no C compiler (gcc/cc) found; use an uncompiled configuration")
-    target.parent.mkdir(parents=True, exist_ok=True)
+    if find_compiler() is None:
+        raise NoCompilerError("no C compiler (gcc/cc) found")
     with tempfile.TemporaryDirectory(prefix="lapkit-codegen-") as tmp:
         cwd = os.getcwd()
         try:
@@ -53,31 +79,75 @@ def _compile_cached(name: str, key: str, generate, flags: tuple[str, ...]) -> Pa
             generate()
         finally:
             os.chdir(cwd)
-        built = Path(tmp) / f"{name}.so"
-        result = subprocess.run([compiler, *flags, str(Path(tmp) / f"{name}.c"), "-o",
-                                 str(built), "-lm"], capture_output=True, text=True)
-        if result.returncode != 0:
-            raise LapkitError(f"compiling {name}.c failed: {result.stderr.strip()[:300]}")
-        partial = target.with_suffix(f".{os.getpid()}.tmp")
-        shutil.copyfile(built, partial)
-        os.replace(partial, target)
+        _compile(Path(tmp) / f"{name}.c", target, flags)
     return target
 
 
-def compile_dependencies(solver: ca.Function, name: str, key: str) -> Path:
-    """Generate ``solver``'s dependencies (an nlpsol's functions) as C, compile, cache."""
-    return _compile_cached(name, key, lambda: solver.generate_dependencies(f"{name}.c"),
-                           CFLAGS)
+def compile_dependencies(solver: ca.Function, name: str, *, extra: str = "",
+                         flags: tuple[str, ...] = CFLAGS) -> Path:
+    """Generate ``solver``'s dependencies (an nlpsol's functions) as C, compile, cache.
+
+    The key is a hash of the generated C source itself (plus the flags, the CasADi version and
+    ``extra``): a serialized CasADi function is not a stable key (building an nlpsol from the
+    same expressions changes their serialization), the generated code is."""
+    with tempfile.TemporaryDirectory(prefix="lapkit-codegen-") as tmp:
+        source = Path(tmp) / f"{name}.c"
+        cwd = os.getcwd()
+        try:
+            os.chdir(tmp)
+            solver.generate_dependencies(source.name)
+        finally:
+            os.chdir(cwd)
+        digest = hashlib.sha256()
+        for part in (ca.__version__, " ".join(flags), extra):
+            digest.update(part.encode() + b"\0")
+        digest.update(source.read_bytes())
+        target = cached_path(name, digest.hexdigest()[:20])
+        if target.is_file():
+            return target
+        _compile(source, target, flags)
+    return target
+
+
+def _compile(source: Path, target: Path, flags: tuple[str, ...]) -> None:
+    compiler = find_compiler()
+    if compiler is None:
+        raise NoCompilerError("no C compiler (gcc/cc) found")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    built = source.with_suffix(".so")
+    result = subprocess.run([compiler, *flags, str(source), "-o", str(built), "-lm"],
+                            capture_output=True, text=True)
+    if result.returncode != 0:
+        raise LapkitError(f"compiling {source.name} failed: {result.stderr.strip()[:300]}")
+    partial = target.with_suffix(f".{os.getpid()}.tmp")
+    shutil.copyfile(built, partial)
+    os.replace(partial, target)  # atomic: a concurrent reader sees all or nothing
+
+
+def warn_uncompiled(what: str, err: Exception) -> None:
+    """The one-line warning of a compiled configuration that runs uncompiled."""
+    warnings.warn(f"{what}: {err}; running uncompiled (slower)", CompileWarning, stacklevel=3)
 
 
 def compiled_function(fn: ca.Function, name: str, *, extra: str = "",
-                      flags: tuple[str, ...] = ("-O1", "-fPIC", "-shared")) -> ca.Function:
-    """``fn`` compiled to C (cached by its hash) and loaded back as an external Function."""
+                      flags: tuple[str, ...] = ("-O1", "-fPIC", "-shared"),
+                      fallback: bool = True) -> ca.Function:
+    """``fn`` compiled to C (cached by its hash) and loaded back as an external Function.
+
+    Without a C compiler: ``fn`` itself with a :class:`CompileWarning` (``fallback=False``:
+    :class:`NoCompilerError`)."""
 
     def generate() -> None:
         cg = ca.CodeGenerator(f"{name}.c")
         cg.add(fn)
         cg.generate()
 
-    so = _compile_cached(name, problem_hash(fn, extra=extra + " ".join(flags)), generate, flags)
+    try:
+        so = _compile_cached(name, problem_hash(fn, extra=extra + " ".join(flags)), generate,
+                             flags)
+    except NoCompilerError as err:
+        if not fallback:
+            raise
+        warn_uncompiled(name, err)
+        return fn
     return ca.external(fn.name(), str(so))

@@ -17,7 +17,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from lapkit.codegen import compile_dependencies, problem_hash
+from lapkit.codegen import compile_dependencies, warn_uncompiled
+from lapkit.errors import LapkitError
 from lapkit.model import INPUT_NAMES, IX, NU, NX, STATE_NAMES, NumericModel, default_parameters
 from lapkit.nmpc.problem import NmpcProblem, fill_parameters, node_positions
 from lapkit.nmpc.settings import PRESETS, NmpcSettings, SolverConfig
@@ -45,32 +46,47 @@ class PlanResult:
 
 
 class _InteriorPointBackend:
-    """IPOPT or fatrop on the expanded SX NLP; optionally from compiled, disk-cached C code."""
+    """IPOPT or fatrop on the expanded SX NLP; optionally from compiled, disk-cached C code.
+
+    ``compiled=True`` generates the C code of the NLP's functions (objective, constraints,
+    gradient, Jacobian, Lagrangian Hessian), compiles it once into
+    ``$LAPKIT_CACHE_DIR/codegen`` (keyed by a hash of the generated code and the flags)
+    and loads the solver from the library; without a C compiler the uncompiled solver is used
+    with a one-line :class:`lapkit.codegen.CompileWarning` (``self.compiled`` tells which).
+    """
 
     def __init__(self, problem: NmpcProblem, config: SolverConfig) -> None:
         nlp = problem.nlp
+        opts = self.options(problem, config)
+        problem_dict = {k: nlp[k] for k in ("x", "p", "f", "g")}
+        solver = ca.nlpsol("lapkit_nmpc", config.method, problem_dict, opts)
+        self.compiled = False
+        if config.compiled:
+            try:
+                so = compile_dependencies(solver, f"lapkit_nmpc_{config.method}")
+            except LapkitError as err:  # no compiler, or the compile failed
+                warn_uncompiled(f"solver configuration {config.name!r}", err)
+            else:
+                # the library's functions are final ("expand" would wrap them in SX)
+                opts = {k: v for k, v in opts.items() if k != "expand"}
+                solver = ca.nlpsol("lapkit_nmpc", config.method, str(so), opts)
+                self.compiled = True
+        self.solver = solver
+        self.lbg, self.ubg, self.lbw, self.ubw = nlp["lbg"], nlp["ubg"], nlp["lbw"], nlp["ubw"]
+        self.warm_dual = config.warm_start_dual
+
+    @staticmethod
+    def options(problem: NmpcProblem, config: SolverConfig) -> dict:
         lay = problem.layout
         if config.method == "fatrop":
-            opts = {"print_time": False, "expand": True, "structure_detection": "manual",
+            return {"print_time": False, "expand": True, "structure_detection": "manual",
                     "N": lay.n, "nx": lay.nx_per_stage, "nu": lay.nu_per_stage,
                     "ng": lay.ng_per_stage,
                     "fatrop": {"print_level": 0, "max_iter": config.max_iter, "tol": config.tol,
                                **config.ipopt_options}}
-        else:
-            opts = {"print_time": False,
-                    "ipopt": {"print_level": 0, "sb": "yes", "max_iter": config.max_iter,
-                              "tol": config.tol, "linear_solver": "mumps",
-                              **config.ipopt_options}}
-        problem_dict = {k: nlp[k] for k in ("x", "p", "f", "g")}
-        solver = ca.nlpsol("lapkit_nmpc", config.method, problem_dict, opts)
-        if config.compiled:
-            key = problem_hash(ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]]),
-                               extra=config.method)
-            so = compile_dependencies(solver, f"lapkit_nmpc_{config.method}", key)
-            solver = ca.nlpsol("lapkit_nmpc", config.method, str(so), opts)
-        self.solver = solver
-        self.lbg, self.ubg, self.lbw, self.ubw = nlp["lbg"], nlp["ubg"], nlp["lbw"], nlp["ubw"]
-        self.warm_dual = config.warm_start_dual
+        return {"print_time": False,
+                "ipopt": {"print_level": 0, "sb": "yes", "max_iter": config.max_iter,
+                          "tol": config.tol, "linear_solver": "mumps", **config.ipopt_options}}
 
     def solve(self, w0, P, lam_x0=None, lam_g0=None):
         args = {"x0": w0, "p": P, "lbx": self.lbw, "ubx": self.ubw, "lbg": self.lbg,
@@ -253,6 +269,17 @@ class Nmpc:
         w0 = self.warm_start(s0, x0, u_prev)
         lam_x, lam_g = self._lam if self._lam is not None else (None, None)
         w, f, lam_x, lam_g, status, iters, elapsed = self.backend.solve(w0, P, lam_x, lam_g)
+        if (status not in SUCCESS and self._plans
+                and getattr(self.backend, "retry_from_reference", False)):
+            # the SQP backends cannot start from a shifted plan whose integration fails: once
+            # more from the reference (the plans stay in force for the commands)
+            plans, self._plans = self._plans, deque(maxlen=self._plans.maxlen)
+            try:
+                w0 = self.warm_start(s0, x0, u_prev)
+            finally:
+                self._plans = plans
+            w, f, lam_x, lam_g, status, iters2, elapsed2 = self.backend.solve(w0, P)
+            iters, elapsed = iters + iters2, elapsed + elapsed2
         w = w * self.problem.scale
         ok = status in SUCCESS and bool(np.all(np.isfinite(w)))
         lay = self.problem.layout

@@ -73,13 +73,25 @@ class SolverConfig:
 _WARM_IPOPT = {"warm_start_init_point": "yes", "mu_init": 1e-3,
                "warm_start_bound_push": 1e-6, "warm_start_mult_bound_push": 1e-6,
                "mu_strategy": "monotone"}
+_ADAPTIVE_IPOPT = {**_WARM_IPOPT, "mu_strategy": "adaptive", "mumps_scaling": 0,
+                   "mumps_permuting_scaling": 0}
 
 #: The solver configurations compared by bench/nmpc.py, the paper's first.
 PRESETS: dict[str, SolverConfig] = {
     "paper": SolverConfig(),
     "ipopt-warm": SolverConfig(name="ipopt-warm", warm_start_dual=True,
                                ipopt_options=_WARM_IPOPT),
+    # the same, the NLP's functions compiled to C (lapkit.codegen, cached by hash)
+    "ipopt-warm-c": SolverConfig(name="ipopt-warm-c", warm_start_dual=True, compiled=True,
+                                 ipopt_options=_WARM_IPOPT),
+    # + adaptive μ (IPOPT's quality-function oracle) from the warm start, MUMPS without its
+    # own row/column scaling (the NLP is scaled already)
+    "ipopt-adaptive-c": SolverConfig(name="ipopt-adaptive-c", warm_start_dual=True,
+                                     compiled=True, ipopt_options=_ADAPTIVE_IPOPT),
     "fatrop": SolverConfig(name="fatrop", method="fatrop", ipopt_options={"mu_init": 1e-2}),
+    # compiled, and μ₀ = 1e-5 (fatrop's μ is monotone; it takes the primal warm start only)
+    "fatrop-c": SolverConfig(name="fatrop-c", method="fatrop", compiled=True,
+                             ipopt_options={"mu_init": 1e-5}),
     "sqp-gn-hpipm": SolverConfig(name="sqp-gn-hpipm", method="sqp", max_iter=20, tol=1e-6),
     "rti-hpipm": SolverConfig(name="rti-hpipm", method="rti", max_iter=1),
     "tight": SolverConfig(name="tight", max_iter=500, tol=1e-9),
