@@ -91,3 +91,33 @@ def test_corrupt_mcap_header_and_bag_fail_clearly(written, tmp_path):
     cut.write_bytes(data[: len(data) // 2])
     with pytest.raises(LogError, match=r"cut\.bag: .*reindex"):
         read_log(cut)
+
+
+def test_driver_topic_rates_and_json_precision(track, tmp_path):
+    """OxTS driver default rates (5 Hz NavSatFix, 10 Hz velocity/odometry, 100 Hz IMU and
+    NCOM) and JSON floats to 7 significant digits, read back with the mcap reader."""
+    import dataclasses
+    import json
+
+    from lapkit.logs import OXTS_DRIVER_RATES_HZ, write_mcap
+    from lapkit.logs.synthetic import make_run
+
+    run = make_run(track, duration_s=3.0, seed=1).run
+    truth = {"t_s": np.array([0.1, 0.2, 1 / 3]), "value": np.array([1 / 3, 2e4 / 3, 2 / 3e-9]),
+             "plan": np.array([[1 / 7, 5311.8887331], [0.0, -1.5]] * 2)[:3]}
+    run = dataclasses.replace(run, topic_rates_hz=OXTS_DRIVER_RATES_HZ, truth=truth)
+    path = write_mcap(tmp_path / "r.mcap", run)
+    times: dict[str, list[int]] = {}
+    rows = []
+    with open(path, "rb") as f:
+        for _, ch, msg in make_reader(f).iter_messages():
+            times.setdefault(ch.topic, []).append(msg.log_time)
+            if ch.topic == "/lapkit/truth":
+                rows.append(json.loads(msg.data))
+    assert run.n == 300
+    for topic, every in (("/ins/imu", 1), ("/ins/ncom", 1), ("/ins/nav_sat_fix", 20),
+                         ("/ins/velocity", 10), ("/ins/odometry", 10)):
+        assert times[topic] == run.unix_ns[::every].tolist(), topic
+    assert [r["t_s"] for r in rows] == [0.1, 0.2, 1 / 3]  # the stamp keeps full precision
+    assert [r["value"] for r in rows] == [0.3333333, 6666.667, 666666700.0]
+    assert rows[0]["plan"] == [0.1428571, 5311.889]

@@ -58,9 +58,11 @@ def test_mcap_reads_with_mcap_and_cantools(written):
             if ch.topic == "/lapkit/controller" and counts[ch.topic] == 1:
                 row = json.loads(msg.data)
                 assert {"solve_time_s", "iterations", "status", "mu_front_est"} <= set(row)
-    for topic in ("/ins/imu", "/ins/nav_sat_fix", "/ins/velocity", "/ins/odometry",
-                  "/ins/ncom"):
-        assert counts[topic] == run.n
+    # the OxTS ROS 2 driver's default rates: IMU and NCOM at 100 Hz, NavSatFix 5 Hz,
+    # velocity and odometry 10 Hz (every 20th / 10th sample, the first one included)
+    for topic, every in (("/ins/imu", 1), ("/ins/ncom", 1), ("/ins/nav_sat_fix", 20),
+                         ("/ins/velocity", 10), ("/ins/odometry", 10)):
+        assert counts[topic] == -(-run.n // every), topic
     assert counts["/lapkit/truth"] > 0 and counts["/lapkit/controller"] > 0
     # CAN frames: decode the steering feedback with cantools
     with AnyReader([paths["ros2_mcap"]], default_typestore=msgdefs.typestore_ros2()) as r:
@@ -81,7 +83,7 @@ def test_bags_open_with_anyreader(written, key):
         conn = next(c for c in r.connections if c.topic == "/ins/nav_sat_fix")
         lat = [r.deserialize(raw, conn.msgtype).latitude for _, _, raw in r.messages([conn])]
     assert counts["/ins/imu"] == run.n and counts["/lapkit/controller"] > 0
-    np.testing.assert_allclose(lat, run.lat_deg, atol=1e-12)
+    np.testing.assert_allclose(lat, run.lat_deg[::20], atol=1e-12)  # 5 Hz of 100 Hz
     assert 39.5 < np.mean(lat) < 39.6  # Thunderhill, California
 
 

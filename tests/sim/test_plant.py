@@ -104,3 +104,82 @@ def test_sdirk_step_converges(lc500):
     assert abs(xa[PX["vx_mps"]] - xb[PX["vx_mps"]]) < 5e-3
     assert abs(xa[PX["yaw_rate_radps"]] - xb[PX["yaw_rate_radps"]]) < 2e-3
     assert abs(xa[PX["omega_fl_radps"]] - xb[PX["omega_fl_radps"]]) < 0.2
+
+
+def _smooth_floor(z):  # the plant's smooth max(z, 0) under each wheel load
+    return 0.5 * (z + math.sqrt(z * z + 100.0**2))
+
+
+def _fiala_closed_form(tan_a, kappa, c, mu_fz):
+    """Hand-written coupled Fiala (docs/model.md §3): ``(F_y, F_x)`` of one tyre or axle."""
+    sigma = math.hypot(tan_a, kappa)
+    x = c * sigma / (3.0 * mu_fz)
+    f = mu_fz * (3 * x - 3 * x * x + x**3) if x < 1 else mu_fz
+    return -f * tan_a / sigma, f * kappa / sigma
+
+
+@pytest.mark.parametrize("proportional", [True, False])
+def test_axle_pair_equals_single_track_fiala(lc500, proportional):
+    """Pure sideslip on a banked road (no yaw rate: all four wheels see the same slip angle,
+    the bank moves load across each axle). With ``C_i = C_axle F_z,i / F_z,axle`` the two
+    wheels of an axle sum exactly to the single-track Fiala of the axle load — at the
+    closed-form point x = 1/2 (|F| = 7/8 μF_z) in pure slip at the front, and in combined
+    slip (κ = 0.05) at the rear. With C_axle/2 per wheel the lightly loaded wheel saturates
+    first and the axle falls short of the single-track force."""
+    plant = Plant(lc500, PlantSettings(load_proportional_stiffness=proportional))
+    c, t, g = lc500.chassis, lc500.tyres, lc500.gravity_mps2
+    m, h, L = c.mass_kg, c.cg_height_m, c.wheelbase_m
+    a, b = c.cg_to_front_axle_m, c.cg_to_rear_axle_m
+    bank, mu_f, mu_r, vx, kappa_r = -0.35, 1.0, 1.05, 25.0, 0.05
+    # wheel loads by hand: static split of m g cos ψ, lateral transfer of ΣF_y = −F_gy
+    fy_sum = -(-m * g * math.sin(bank))
+    d_f = b / L * h * fy_sum / c.track_width_front_m
+    d_r = a / L * h * fy_sum / c.track_width_rear_m
+    fzf, fzr = m * g * math.cos(bank) * b / L, m * g * math.cos(bank) * a / L
+    fz = (_smooth_floor(fzf / 2 - d_f), _smooth_floor(fzf / 2 + d_f),
+          _smooth_floor(fzr / 2 - d_r), _smooth_floor(fzr / 2 + d_r))
+    assert max(fz[0], fz[1]) / min(fz[0], fz[1]) > 1.4  # a real transfer (20° bank)
+    fz_front, fz_rear = fz[0] + fz[1], fz[2] + fz[3]
+    tan_a = 1.5 * mu_f * fz_front / t.cornering_stiffness_front_npr  # x = 1/2 at the front
+    x = plant.initial_state(vx)
+    x[PX["vy_mps"]] = vx * tan_a
+    for w in ("rl", "rr"):
+        x[PX[f"omega_{w}_radps"]] = vx * (1 + kappa_r) / t.radius_m
+    y = plant.output_dict(x, plant.parameters(mu_front=mu_f, mu_rear=mu_r, bank_rad=bank))
+    assert [y[f"fz_{w}_n"][0] for w in ("fl", "fr", "rl", "rr")] == pytest.approx(fz, rel=1e-9)
+    fy_front = y["fy_fl_n"][0] + y["fy_fr_n"][0]
+    fy_rear, fx_rear = y["fy_rl_n"][0] + y["fy_rr_n"][0], y["fx_rl_n"][0] + y["fx_rr_n"][0]
+    fy_r_st, fx_r_st = _fiala_closed_form(tan_a, kappa_r, t.cornering_stiffness_rear_npr,
+                                          mu_r * fz_rear)
+    if proportional:
+        assert fy_front == pytest.approx(-7 / 8 * mu_f * fz_front, rel=1e-6)
+        assert fy_rear == pytest.approx(fy_r_st, rel=1e-6)
+        assert fx_rear == pytest.approx(fx_r_st, rel=1e-6)
+    else:
+        assert abs(fy_front) < 0.99 * 7 / 8 * mu_f * fz_front
+        assert math.hypot(fy_rear, fx_rear) < 0.99 * math.hypot(fy_r_st, fx_r_st)
+
+
+def test_load_weighted_rear_wheel_speed_gives_the_axle_force(lc500):
+    """Linear range on a 20° bank (no yaw, no sideslip): the plant's rear axle force is
+    ``C_r κ_w`` with κ_w from the load-weighted rear wheel speed, not from the plain mean."""
+    from lapkit.sim.loop import rear_wheel_speed
+
+    plant = Plant(lc500)
+    t = lc500.tyres
+    bank, vx = -0.35, 25.0
+    kappa_rl, kappa_rr = 0.0, 2e-4  # x = Cσ/(3μF_z) < 0.003: linear to 0.3 %
+    x = plant.initial_state(vx)
+    x[PX["omega_rl_radps"]] = vx * (1 + kappa_rl) / t.radius_m
+    x[PX["omega_rr_radps"]] = vx * (1 + kappa_rr) / t.radius_m
+    y = plant.output_dict(x, plant.parameters(mu_front=1.0, mu_rear=1.0, bank_rad=bank))
+    fx_rear = y["fx_rl_n"][0] + y["fx_rr_n"][0]
+    omega = rear_wheel_speed(x[PX["omega_rl_radps"]], x[PX["omega_rr_radps"]], lc500,
+                             yaw_rate_radps=0.0, speed_mps=vx, dfz_n=0.0, bank_rad=bank)
+    kappa_w = (omega * t.radius_m - vx) / vx
+    assert fx_rear == pytest.approx(t.cornering_stiffness_rear_npr * kappa_w, rel=5e-3)
+    kappa_mean = 0.5 * (kappa_rl + kappa_rr)
+    assert abs(t.cornering_stiffness_rear_npr * kappa_mean / fx_rear - 1) > 0.1
+    # the weight is the plant's load share of the right rear wheel
+    share = y["fz_rr_n"][0] / (y["fz_rl_n"][0] + y["fz_rr_n"][0])
+    assert kappa_w / kappa_rr == pytest.approx(share, rel=1e-3)

@@ -12,6 +12,7 @@ Reading: :func:`lapkit.logs.readers.read_log` (format from suffix/content) and
 
 from lapkit.logs.errors import LogError
 from lapkit.logs.writer import (
+    OXTS_DRIVER_RATES_HZ,
     TOPICS,
     RunData,
     write_all,
@@ -24,6 +25,7 @@ from lapkit.logs.writer import (
 )
 
 __all__ = [
+    "OXTS_DRIVER_RATES_HZ",
     "TOPICS",
     "LogError",
     "RunData",

@@ -46,6 +46,15 @@ TOPICS: dict[str, str] = {
     "/lapkit/controller": "json",
     "/lapkit/truth": "json",
 }
+#: Publish rates of the OxTS ROS 2 driver's default configuration (``oxts_ins/config/
+#: default.yaml``: ``ncom_rate`` 100, ``pub_nav_sat_fix_rate`` 5, ``pub_velocity_rate`` 10,
+#: ``pub_odometry_rate`` 10, IMU at every NCOM packet). Topics not named here are written at
+#: the run's sample rate. Pass as ``RunData.topic_rates_hz``.
+OXTS_DRIVER_RATES_HZ: dict[str, float] = {"/ins/nav_sat_fix": 5.0, "/ins/velocity": 10.0,
+                                          "/ins/odometry": 10.0}
+#: Significant digits of the floats in the JSON topics (float32-like: 1 mm in 5 km, 0.1 µs
+#: of solve time); ``t_s`` keeps full precision.
+JSON_SIGNIFICANT_DIGITS = 7
 INS_FRAME = "oxts_link"
 ODOM_FRAME = "map"
 CAN_FRAME_ID = "can0"
@@ -84,7 +93,10 @@ class RunData:
     ``roadwheel_angle_cmd_rad``, ``engine_torque_cmd_nm``, ``drive_torque_cmd_nm``,
     ``brake_torque_cmd_nm`` (N, 4); missing commands repeat the measured values.
     ``internals`` / ``truth``: dicts of arrays, one row per sample of their own ``t_s`` key
-    (default: the run's ``t_s``), written as JSON, one message per row.
+    (default: the run's ``t_s``), written as JSON, one message per row (floats to
+    :data:`JSON_SIGNIFICANT_DIGITS`). ``topic_rates_hz``: publish rate of an OxTS topic, Hz
+    (every ``round(sample rate / rate)``-th sample, e.g. :data:`OXTS_DRIVER_RATES_HZ`); the
+    others, and NCOM always, at the sample rate.
     """
 
     t_s: FloatArray
@@ -116,6 +128,7 @@ class RunData:
     commands: Mapping[str, ArrayLike] = field(default_factory=dict)
     internals: Mapping[str, ArrayLike] = field(default_factory=dict)
     truth: Mapping[str, ArrayLike] = field(default_factory=dict)
+    topic_rates_hz: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.t_s = np.asarray(self.t_s, dtype=float)
@@ -130,6 +143,18 @@ class RunData:
         self.gear = np.broadcast_to(np.asarray(self.gear, dtype=np.int64), (n,)).copy()
         if np.any(self.brake_torque_nm > 0):
             raise LogError("brake torques must be <= 0 (lapkit convention)")
+        for topic, rate in self.topic_rates_hz.items():
+            if topic not in TOPICS or topic == "/ins/ncom" or not rate > 0:
+                raise LogError(f"topic_rates_hz: {topic!r} at {rate!r} Hz (OxTS topics other "
+                               "than /ins/ncom, rate > 0)")
+
+    def topic_indices(self, topic: str) -> NDArray[np.int64]:
+        """Sample indices at which ``topic`` is published (see ``topic_rates_hz``)."""
+        rate = self.topic_rates_hz.get(topic)
+        if rate is None or self.n < 2:
+            return np.arange(self.n)
+        sample_hz = 1.0 / float(np.median(np.diff(self.t_s)))
+        return np.arange(0, self.n, max(1, round(sample_hz / rate)))
 
     @classmethod
     def from_enu(cls, track, x_m: ArrayLike, y_m: ArrayLike, z_m: ArrayLike, **kwargs: Any
@@ -309,8 +334,17 @@ def can_frames(run: RunData, dbc=None, *, foreign_ids: tuple[int, ...] = FOREIGN
                      np.concatenate(datas)[order])
 
 
-def _json_rows(table: Mapping[str, ArrayLike], default_t: FloatArray, start_unix_s: float
-               ) -> tuple[NDArray[np.int64], list[bytes]]:
+def _significant(value: Any, digits: int) -> Any:
+    """Floats (also inside lists) rounded to ``digits`` significant digits; others as given."""
+    if isinstance(value, float):
+        return float(f"{value:.{digits}g}") if np.isfinite(value) else value
+    if isinstance(value, list):
+        return [_significant(v, digits) for v in value]
+    return value
+
+
+def _json_rows(table: Mapping[str, ArrayLike], default_t: FloatArray, start_unix_s: float,
+               digits: int = JSON_SIGNIFICANT_DIGITS) -> tuple[NDArray[np.int64], list[bytes]]:
     if not table:
         return np.zeros(0, np.int64), []
     t = np.asarray(table.get("t_s", default_t), dtype=float)
@@ -320,7 +354,8 @@ def _json_rows(table: Mapping[str, ArrayLike], default_t: FloatArray, start_unix
         row: dict[str, Any] = {"t_s": float(t[i])}
         for k, v in cols.items():
             x = v[i]
-            row[k] = x.tolist() if isinstance(x, np.ndarray) else x.item()
+            row[k] = _significant(x.tolist() if isinstance(x, np.ndarray) else x.item(),
+                                  digits)
         rows.append(json.dumps(row, separators=(",", ":")).encode())
     return np.round((start_unix_s + t) * 1e9).astype(np.int64), rows
 
@@ -336,10 +371,12 @@ class _Stream:
 def _streams(run: RunData, *, ros1: bool, dbc=None) -> list[_Stream]:
     out = []
     for topic, (cols, strings) in oxts_columns(run).items():
-        if ros1:
-            cols = {**cols, "header.stamp.sec": cols["header.stamp.sec"]}
-        raws = cdr.encode_columns(TOPICS[topic], run.n, cols, strings=strings, ros1=ros1)
-        out.append(_Stream(topic, TOPICS[topic], run.unix_ns, raws))
+        idx = run.topic_indices(topic)
+        if idx.size != run.n:  # published at a lower rate: every k-th sample
+            cols = {k: (v[idx] if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == run.n
+                        else v) for k, v in cols.items()}
+        raws = cdr.encode_columns(TOPICS[topic], idx.size, cols, strings=strings, ros1=ros1)
+        out.append(_Stream(topic, TOPICS[topic], run.unix_ns[idx], raws))
     can = can_frames(run, dbc)
     cols = {**_stamp(can.t_ns), "id": can.frame_id, "dlc": can.dlc, "data": can.data}
     out.append(_Stream("/can/rx", md.CAN_FRAME, can.t_ns,

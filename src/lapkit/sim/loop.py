@@ -69,6 +69,12 @@ class SimSettings:
     s0_m: float = 0.0
     shift_min_interval_s: float = 0.3
     lead_actuator_lags: bool = True
+    #: The one rear wheel speed of the controller's model, from the two measured ones:
+    #: "load-weighted" (by the estimated wheel loads, :func:`rear_wheel_speed`) or "mean".
+    rear_wheel_speed: str = "load-weighted"
+    #: UKF torque inputs: the actual axle torques after ABS / traction control (what the
+    #: torque and brake-pressure sensors report; True) or the actuator states (False).
+    ukf_actual_torques: bool = True
     noise: NoiseSettings = field(default_factory=NoiseSettings)
 
     def to_dict(self) -> dict:
@@ -177,6 +183,34 @@ class Road:
         return (*vals, float(np.interp(sw, self.s, self.ay)))
 
 
+def rear_wheel_speed(omega_rl: float, omega_rr: float, vehicle, *, yaw_rate_radps: float,
+                     speed_mps: float, dfz_n: float, curvature_1pm: float = 0.0,
+                     grade_rad: float = 0.0, bank_rad: float = 0.0, dgrade_1pm: float = 0.0,
+                     roll_front_share: float | None = None) -> float:
+    """The single-track model's rear wheel speed from the two measured ones, rad/s: their mean
+    weighted by the estimated wheel loads, ``(1 − w) ω_rl + w ω_rr``.
+
+    With per-wheel stiffness proportional to load, the axle's force in the linear range is
+    ``C_axle Σ (F_z,i/F_z,axle) κ_i`` — the load-weighted slip ratio, not the mean (which
+    overstates the force when the light inside wheel slips more, e.g. braking in a corner).
+    Loads from measured signals: rear axle ``m (g cos θ cos ψ + A_v) a/L + dF_z`` (dF_z: the
+    UKF's estimate), right-wheel share ``1/2 + λ_r h (m r V − F_gy) / (t_r F_z,r)`` with
+    ``λ_r = 1 − λ_f`` (default ``a/L``), the plant's steady lateral transfer (docs/simulator.md).
+    """
+    c, g = vehicle.chassis, vehicle.gravity_mps2
+    m, h, L = c.mass_kg, c.cg_height_m, c.wheelbase_m
+    lam_r = 1.0 - (roll_front_share if roll_front_share is not None
+                   else c.cg_to_rear_axle_m / L)
+    a_v = (-dgrade_1pm * math.cos(bank_rad)
+           - curvature_1pm * math.sin(bank_rad) * math.cos(grade_rad)) * speed_mps**2
+    fz_rear = m * (g * math.cos(grade_rad) * math.cos(bank_rad) + a_v) * c.cg_to_front_axle_m / L
+    fz_rear = max(fz_rear + dfz_n, 0.05 * m * g)
+    f_gy = -m * g * math.cos(grade_rad) * math.sin(bank_rad)
+    d_r = lam_r * h * (m * yaw_rate_radps * speed_mps - f_gy) / c.track_width_rear_m
+    w = min(max(0.5 + d_r / fz_rear, 0.0), 1.0)
+    return (1.0 - w) * omega_rl + w * omega_rr
+
+
 def model_state(xp: np.ndarray) -> np.ndarray:
     """The controller's 11 states from the plant state (truth)."""
     vx, vy = xp[PX["vx_mps"]], xp[PX["vy_mps"]]
@@ -206,10 +240,13 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
     st = settings or SimSettings()
     if st.controller not in ("adaptive", "fixed"):
         raise ValueError("controller must be 'adaptive' or 'fixed'")
+    if st.rear_wheel_speed not in ("load-weighted", "mean"):
+        raise ValueError("rear_wheel_speed must be 'load-weighted' or 'mean'")
     ps = plant_settings or PlantSettings(dt_s=st.plant_dt_s)
     friction = friction or constant(vehicle.tyres.mu_front, vehicle.tyres.mu_rear, "nominal")
     plant = Plant(vehicle, ps)
     step = CompiledStep(plant)
+    axle_torques = plant.f_axle_torques
     rates = Rates(st)
     road = Road(track, reference)
     low = LowLevel(vehicle, ps, st)
@@ -261,8 +298,15 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
     tick = 0
     p = np.zeros(NPP)
 
-    def measure(xp_, out_noise=True):
+    def measure(xp_, road_here, out_noise=True):
         x = model_state(xp_)
+        if st.rear_wheel_speed == "load-weighted":
+            kap_, grade_, bank_, dgrade_, _ay = road_here
+            x[IX["rear_wheel_speed_radps"]] = rear_wheel_speed(
+                xp_[PX["omega_rl_radps"]], xp_[PX["omega_rr_radps"]], vehicle,
+                yaw_rate_radps=x[IX["yaw_rate_radps"]], speed_mps=x[IX["speed_mps"]],
+                dfz_n=ukf.dfz_n, curvature_1pm=kap_, grade_rad=grade_, bank_rad=bank_,
+                dgrade_1pm=dgrade_, roll_front_share=plant.roll_front)
         k = 1.0 if out_noise else 0.0
         x[IX["yaw_rate_radps"]] += k * nz.yaw_rate_radps * rng.standard_normal()
         x[IX["speed_mps"]] += k * nz.speed_mps * rng.standard_normal()
@@ -279,7 +323,7 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
         mu_f, mu_r = friction.at(s)
         # -- NMPC (20 Hz) ---------------------------------------------------------------------
         if tick % rates.nmpc == 0:
-            xm = measure(xp)
+            xm = measure(xp, (kap, grade, bank, dgrade, ay_ff))
             res = ctl.plan(xm, s, mu_ctl[0], mu_ctl[1])
             if res.solve_time_s > budget:
                 overruns += 1
@@ -298,11 +342,15 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
             plan.set(pending.pop(0)[1])
         # -- UKF (62.5 Hz) --------------------------------------------------------------------
         if tick % rates.ukf == 0:
-            xm = measure(xp)
+            xm = measure(xp, (kap, grade, bank, dgrade, ay_ff))
+            if st.ukf_actual_torques and cmd is not None:  # p holds this step's parameters
+                torques = np.asarray(axle_torques(xp, p)).ravel()
+            else:
+                torques = xp[[PX["drive_torque_nm"], PX["brake_torque_front_nm"],
+                              PX["brake_torque_rear_nm"]]]
             w = np.array([xm[IX["rear_wheel_speed_radps"]], xm[IX["e_m"]], xm[IX["dphi_rad"]],
                           xp[PX["steer_rad"]] + nz.steer_rad * rng.standard_normal(),
-                          xp[PX["drive_torque_nm"]], xp[PX["brake_torque_front_nm"]],
-                          xp[PX["brake_torque_rear_nm"]], kap, grade, bank, dgrade, ay_ff])
+                          *torques, kap, grade, bank, dgrade, ay_ff])
             assert w.size == len(UKF_INPUT_NAMES)
             z = xm[[IX["yaw_rate_radps"], IX["speed_mps"], IX["sideslip_rad"]]]
             if prev_ukf_inputs is not None:

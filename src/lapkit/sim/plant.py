@@ -3,8 +3,10 @@
 What it adds to the 11-state single-track model of :mod:`lapkit.model` (docs/simulator.md §1):
 
 - four wheels, each with its own speed state, slip angle and slip ratio, and the coupled-slip
-  Fiala tyre of :func:`lapkit.model.tyre.fiala_coupled` (per-wheel stiffness = axle / 2,
-  per-wheel friction = the axle's true friction at the car's ``s``);
+  Fiala tyre of :func:`lapkit.model.tyre.fiala_coupled` (per-wheel cornering stiffness
+  proportional to the wheel's share of the axle load, ``C_i = C_axle F_z,i / F_z,axle``, so
+  both wheels of an axle saturate at the same slip; per-wheel friction = the axle's true
+  friction at the car's ``s``);
 - per-wheel normal loads: longitudinal transfer through a **second-order pitch mode**
   (``d̈ + 2ζω_n ḋ + ω_n² d = ω_n² h/L F_xnet``; its mean delay ``2ζ/ω_n`` is set to the
   vehicle's ``1/k``, so the best first-order fit is ``k`` ≈ 3.01 s⁻¹) plus **steady lateral
@@ -58,6 +60,7 @@ PLANT_OUTPUT_NAMES: tuple[str, ...] = (
     "ax_mps2", "ay_mps2",  # kinematic body acceleration (what an INS reports), road plane
     "ax_tyre_mps2", "ay_tyre_mps2",  # tyre forces / m, body frame (the friction being used)
     "fx_net_n", "sdot_mps", "utilisation_front", "utilisation_rear",
+    "drive_torque_rl_nm", "drive_torque_rr_nm",  # after traction control (open differential)
 )
 NPX, NPP = len(PLANT_STATE_NAMES), len(PLANT_PARAM_NAMES)
 PX = {n: i for i, n in enumerate(PLANT_STATE_NAMES)}
@@ -80,6 +83,10 @@ class PlantSettings:
     pitch_gradient_radpg: float = math.radians(1.5)
     #: Front share of the lateral load transfer; None = b/L (static front weight share).
     roll_front_share: float | None = None
+    #: Per-wheel cornering stiffness proportional to the wheel's share of its axle's load,
+    #: ``C_i = C_axle F_z,i / F_z,axle`` (the "cornering coefficient" tyre, first-order load
+    #: sensitivity; the axle's total stays ``C_axle``). False: ``C_axle / 2`` per wheel.
+    load_proportional_stiffness: bool = True
     #: One front wheel's spin inertia, kg m² (rear: half the vehicle's rear-axle inertia).
     front_wheel_inertia_kgm2: float = 1.2
     #: Actuator lags (first order), s.
@@ -154,11 +161,16 @@ class Plant:
                                                   c.track_width_rear_m, g)
         drive = (0.0, 0.0, 0.5 * tau, 0.5 * tau)  # open differential
         mus = (mu_f, mu_f, mu_r, mu_r)
-        stiff = (t.cornering_stiffness_front_npr / 2, t.cornering_stiffness_front_npr / 2,
-                 t.cornering_stiffness_rear_npr / 2, t.cornering_stiffness_rear_npr / 2)
+        c_f, c_r = t.cornering_stiffness_front_npr, t.cornering_stiffness_rear_npr
+        if st.load_proportional_stiffness:  # C_i = C_axle F_z,i / F_z,axle (docs §1)
+            fzf_sum, fzr_sum = fz[0] + fz[1], fz[2] + fz[3]
+            stiff = (c_f * fz[0] / fzf_sum, c_f * fz[1] / fzf_sum,
+                     c_r * fz[2] / fzr_sum, c_r * fz[3] / fzr_sum)
+        else:
+            stiff = (c_f / 2, c_f / 2, c_r / 2, c_r / 2)
         k0, k1 = st.slip_control_start, st.slip_control_full
         out = {"fz": fz, "fx": [], "fy": [], "fbx": [], "fby": [], "kappa": [], "alpha": [],
-               "brake": [], "wheel_torque": []}
+               "brake": [], "drive": [], "wheel_torque": []}
         for i, (xw, yw) in enumerate(self.wheel_xy):
             d = steer if i < 2 else 0.0
             vbx, vby = vx - r * yw, vy + r * xw
@@ -180,6 +192,7 @@ class Plant:
             out["kappa"].append(slip)
             out["alpha"].append(ca.atan(tan_a))
             out["brake"].append(tb)
+            out["drive"].append(td)
             out["wheel_torque"].append(td + tb)
         res = v.resistance
         speed = ca.sqrt(vx * vx + vy * vy + 1e-6)
@@ -239,7 +252,16 @@ class Plant:
         util_f = ca.sqrt((fx[0] + fx[1]) ** 2 + (fy[0] + fy[1]) ** 2) / (mus[0] * (fz[0] + fz[1]))
         util_r = ca.sqrt((fx[2] + fx[3]) ** 2 + (fy[2] + fy[3]) ** 2) / (mus[2] * (fz[2] + fz[3]))
         return ca.vertcat(*fz, *fx, *fy, *f["kappa"], *f["alpha"], *f["brake"], ax, ay, ax_t,
-                          ay_t, f["fx_tyres"], f["sdot"], util_f, util_r)
+                          ay_t, f["fx_tyres"], f["sdot"], util_f, util_r, f["drive"][2],
+                          f["drive"][3])
+
+    def actual_axle_torques(self, x, p):
+        """What the car's torque and brake-pressure sensors report, N m: the rear axle's drive
+        torque after traction control and the front / rear axle brake torques after ABS
+        (sums over the wheels), ``(τ, τ_brake,f, τ_brake,r)``."""
+        f = self._forces(x, p)
+        b, d = f["brake"], f["drive"]
+        return ca.vertcat(d[2] + d[3], b[0] + b[1], b[2] + b[3])
 
     # -- CasADi functions ------------------------------------------------------------------
     @cached_property
@@ -251,6 +273,12 @@ class Plant:
     def f_outputs(self) -> ca.Function:
         x, p = ca.SX.sym("x", NPX), ca.SX.sym("p", NPP)
         return ca.Function("plant_outputs", [x, p], [self.outputs(x, p)], ["x", "p"], ["y"])
+
+    @cached_property
+    def f_axle_torques(self) -> ca.Function:
+        x, p = ca.SX.sym("x", NPX), ca.SX.sym("p", NPP)
+        return ca.Function("plant_axle_torques", [x, p], [self.actual_axle_torques(x, p)],
+                           ["x", "p"], ["torques"])
 
     @cached_property
     def step_function(self) -> ca.Function:

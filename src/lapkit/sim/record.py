@@ -34,8 +34,9 @@ def _pose(result, track, flat: bool):
 
 def to_rundata(result, track, vehicle, *, seed: int = 0, flat: bool = False,
                start_unix_s: float = 1_700_000_000.0):
-    """The :class:`~lapkit.logs.RunData` of a simulated run (100 Hz)."""
-    from lapkit.logs import RunData
+    """The :class:`~lapkit.logs.RunData` of a simulated run (100 Hz; NavSatFix, velocity and
+    odometry at the OxTS ROS 2 driver's default rates, :data:`lapkit.logs.OXTS_DRIVER_RATES_HZ`)."""
+    from lapkit.logs import OXTS_DRIVER_RATES_HZ, RunData
     from lapkit.sim.loop import NoiseSettings
 
     smp = result.samples
@@ -120,7 +121,7 @@ def to_rundata(result, track, vehicle, *, seed: int = 0, flat: bool = False,
         engine_torque_nm=drive / (ratio * eff), drive_torque_nm=drive,
         brake_torque_nm=np.minimum(brake, 0.0), gear=gear,
         engine_speed_radps=smp["engine_speed_radps"], commands=commands,
-        internals=internals, truth=truth)
+        internals=internals, truth=truth, topic_rates_hz=OXTS_DRIVER_RATES_HZ)
 
 
 def lap_times(result) -> list[float]:
