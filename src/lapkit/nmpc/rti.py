@@ -1,27 +1,36 @@
-"""Real-time iteration: one Gauss–Newton SQP step per call, HPIPM on the stage structure.
+"""Gauss–Newton SQP and real-time iteration on the condensed NMPC, HPIPM on the stages.
 
-The NLP of :mod:`lapkit.nmpc.problem` keeps the SDIRK2 stage state ξ and end state ζ as
-variables with equality path constraints; an OCP-structured QP solver wants only states and
-controls. Each RTI step therefore *condenses* the integrator:
+The NLP of :mod:`lapkit.nmpc.problem` (paper section III) keeps the SDIRK2 stage state ξ and
+end state ζ as variables with equality path constraints; an OCP-structured QP solver wants
+only states and controls. Each SQP iteration therefore *condenses* the integrator:
 
-1. Newton on each stage's SDIRK2 equations gives ``ξ*(x_k, u_k)``, ``ζ*(x_k, u_k)``
-   (three iterations from the previous values; ``x_{k+1} = ζ*`` is the exact-integration
-   prediction of multiple shooting);
-2. one more Newton step written symbolically, ``ξ̂ = ξ* − M₁⁻¹ r₁(ξ*; x, u)`` (ξ* held fixed),
-   has the value ξ* and, by the implicit function theorem, exactly the sensitivities
-   ``∂ξ/∂(x, u)``; the same for ζ̂;
+1. Newton on each stage's SDIRK2 equations (paper eq. of the discretised model, the
+   transcription's residuals) gives ``ξ*(x_k, u_k)``, ``ζ*(x_k, u_k)`` — ``x_{k+1} = ζ*`` is
+   the exact-integration prediction of multiple shooting;
+2. one more Newton step with the Newton matrices frozen, ``ξ̂ = ξ* − M₁⁻¹ r₁(ξ*; x, u)``
+   (``M₁ = I − γh ∂f/∂ξ`` evaluated and inverted numerically), has the value ξ* and by the
+   implicit function theorem exactly the sensitivities ``∂ξ/∂(x, u)``; the same for ζ̂;
 3. the cost residuals, the time term and the path constraints are evaluated on ``ξ̂, ζ̂`` and
-   linearised in the reduced variables ``[X_k, u_k, σ_k]`` only.
+   linearised in the reduced variables ``z = [X_k, u_k, σ_k]`` only.
 
-The QP ``min ½ dᵀ(2JᵀJ + εI)d + gᵀd`` with the linearised dynamics (``F − x_{k+1}``, the
-``−I`` form HPIPM expects) and path constraints is solved by ``casadi.conic("hpipm")`` with
-``N, nx, nu, ng`` given explicitly. Iterating these steps to a fixed point ("sqp") is a
-Gauss–Newton SQP that converges to a KKT point of the same NLP; one step per call is the RTI.
+The QP ``min ½ dᵀ(2JᵀJ + H_t + εI)d + ∇Jᵀd`` — the Gauss–Newton Hessian of the least-squares
+terms, plus ``H_t``, the Hessian of the time term ``w_t Σ ds/ṡ`` (paper III-A) with respect
+to the speed, heading and lateral error of ξ̂, ζ̂ mapped through their sensitivities (positive
+semi-definite by construction) — with the linearised dynamics (``F − x_{k+1}``, the ``−I`` form
+HPIPM expects) and path constraints goes to ``casadi.conic("hpipm")`` with ``N, nx, nu, ng``
+given explicitly.
+
+* ``method="sqp"`` iterates to a KKT point of the NLP, globalised by a backtracking line search
+  on the ℓ1 merit ``J + ν‖c‖₁`` (ν above the QP's largest multiplier); a failed QP is retried
+  with a larger Levenberg term.
+* ``method="rti"`` takes one such step per call from the shifted previous solution; the first
+  call and every call after a failure are solved to convergence instead.
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -31,12 +40,57 @@ from lapkit.nmpc.problem import NS, NXA, NmpcProblem
 from lapkit.nmpc.settings import SolverConfig
 from lapkit.ocp.transcription import GAMMA, sdirk2_residuals
 
-NEWTON_ITERATIONS = 3
-HESSIAN_EPS = 1e-3
-X0_BOX = 1e-7
+NEWTON_ITERATIONS = 3  #: per compiled call; repeated while the residual is too large
+NEWTON_TOL = 1e-10  #: largest SDIRK2 residual (state units / state scale) accepted
+NEWTON_MAX_CALLS = 6
+NEWTON_ACCEPT = 1e-8  #: a point whose SDIRK2 equations cannot be solved this well is rejected
+HESSIAN_EPS = 1e-4  #: Levenberg term on the scaled variables
+HESSIAN_EPS_RETRY = (1e-2, 1.0)  #: larger Levenberg terms for a QP that failed
+X0_BOX = 1e-9
 #: largest violation of the linearised constraints (scaled) of an unconverged HPIPM step
 #: that is still taken
-QP_ACCEPT_VIOLATION = 1e-5
+QP_ACCEPT_VIOLATION = 1e-6
+ARMIJO = 1e-4
+BACKTRACK = 0.5
+MIN_STEP = 1e-3
+#: converged when the predicted decrease |∇Jᵀd| is below ``tol · 1e-2 · |J|`` and the
+#: constraints are satisfied to ``CONSTRAINT_TOL`` (scaled)
+CONSTRAINT_TOL = 1e-7
+#: RTI: a step larger than this (scaled, ∞-norm) or a damped one is followed by more
+#: iterations in the same call (up to ``max_iter``)
+RTI_STEP = 0.5
+#: "exact" (reduced Hessian of the Lagrangian, blocks eigenvalue-clipped) or "gauss-newton"
+HESSIAN_MODE = "exact"
+
+
+@dataclass
+class Profile:
+    """Wall time spent per part of the solves since construction (seconds), and counts."""
+
+    newton_s: float = 0.0
+    linearise_s: float = 0.0
+    qp_s: float = 0.0
+    merit_s: float = 0.0
+    total_s: float = 0.0
+    calls: int = 0
+    iterations: int = 0
+    qp_calls: int = 0
+    qp_retries: int = 0
+    backtracks: int = 0
+    full_solves: int = 0
+    rollouts: int = 0
+    qp_iterations: list = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        parts = self.newton_s + self.linearise_s + self.qp_s + self.merit_s
+        return {"newton_s": self.newton_s, "linearise_s": self.linearise_s, "qp_s": self.qp_s,
+                "merit_s": self.merit_s, "other_s": self.total_s - parts,
+                "total_s": self.total_s, "calls": self.calls, "iterations": self.iterations,
+                "qp_calls": self.qp_calls, "qp_retries": self.qp_retries,
+                "backtracks": self.backtracks, "full_solves": self.full_solves,
+                "rollouts": self.rollouts,
+                "median_qp_iterations": float(np.median(self.qp_iterations))
+                if self.qp_iterations else None}
 
 
 class RealTimeIteration:
@@ -45,164 +99,230 @@ class RealTimeIteration:
     def __init__(self, problem: NmpcProblem, config: SolverConfig) -> None:
         self.problem = problem
         self.config = config
-        self.max_iter = 1 if config.method == "rti" else config.max_iter
+        self.rti = config.method == "rti"
+        self.max_iter = config.max_iter
         self.tol = config.tol
         self.qp_accepted_unconverged = 0
+        self.profile = Profile()
+        self.hessian_mode = HESSIAN_MODE
+        self._needs_full = True  # RTI: converge the first call and after any failure
+        #: Nmpc retries a failed solve once from the reference (controller.Nmpc.solve_from)
+        self.retry_from_reference = True
+        self._lam: np.ndarray | None = None  # multipliers of the last converged solve
         self._build()
 
     # -- symbolic construction -----------------------------------------------------------------
     def _build(self) -> None:
         prob, lay = self.problem, self.problem.layout
-        n, model, st, v = lay.n, prob.model, prob.settings, prob.vehicle
-        w8 = st.weights
+        n = lay.n
         self.nv = [NU + NS] * (n - 1) + [NU + 2 * NS]
-        nred = n * NXA + sum(self.nv) + NXA
-        d = ca.SX.sym("z", nred)  # reduced variables, scaled like the NLP
-        P = ca.SX.sym("P", lay.n_p)
-        XI = ca.SX.sym("xi", NX, n)
-        ZE = ca.SX.sym("zeta", NX, n)
-        scale_x = np.concatenate([prob_scale(prob, "x"), prob_scale(prob, "u")])
-        su, ss = prob_scale(prob, "u"), prob_scale(prob, "sigma")
-
+        self.block_sizes = [NXA + self.nv[k] for k in range(n)] + [NXA]
         offsets, pos = [], 0
-        for k in range(n + 1):
+        for b in self.block_sizes:
             offsets.append(pos)
-            pos += NXA + (self.nv[k] if k < n else 0)
-        self.offsets = offsets
+            pos += b
+        self.offsets, self.nred = offsets, pos
+        self.scale_X = np.concatenate([prob_scale(prob, "x"), prob_scale(prob, "u")])
+        self._build_newton()
+        regular, terminal = self._build_stage(False), self._build_stage(True)
+        self.ng = [regular["ng"]] * (n - 1) + [terminal["ng"]]
+        lin_r, lin_t = regular["lin"].map(n - 1), terminal["lin"]
+        ev_r, ev_t = regular["eval"].map(n - 1), terminal["eval"]
+        newton_map = self.newton.map(n)
+        if self.config.compiled:
+            from lapkit.codegen import compiled_function
 
-        def X(k):
-            o = offsets[k]
-            return d[o:o + NXA] * ca.DM(scale_x)
-
-        def V(k):
-            o = offsets[k] + NXA
-            return d[o:o + self.nv[k]]
-
-
-        def mparams(road, ay):
-            return prob._model_p(P, road, ay)
-
-        def node(xk, sig, pk):
-            return prob.node_terms(xk, sig, pk, P)
-
-        eye = ca.DM.eye(NX)
-        newton_x, newton_u, newton_xi, newton_ze = (ca.SX.sym(nm, NX) for nm in "abcd")
-        newton_uu = ca.SX.sym("uu", NU)
-        newton_ps, newton_pe = ca.SX.sym("ps", 9), ca.SX.sym("pe", 9)
-        newton_h = ca.SX.sym("h")
-        fs = model.spatial_derivative
-        zz, uu_, pp_ = ca.SX.sym("zz", NX), ca.SX.sym("uu_", NU), ca.SX.sym("pp_", 9)
-        jac_fs = ca.Function("rti_jac_f", [zz, uu_, pp_],
-                             [ca.jacobian(fs(zz, uu_, pp_), zz)])
-
-        def stage_residuals(xk, uk, xi, ze, ps, pe, h):
-            # the transcription's own residuals, split into stage and end rows
-            res = sdirk2_residuals(fs, xk, xi, ze, uk, ps, pe, h)
-            return res[:NX], res[NX:]
-
-        # Newton iterations (values only) on each stage
-        xi_it, ze_it = newton_xi, newton_ze
-        for _ in range(NEWTON_ITERATIONS):
-            r1, _ = stage_residuals(newton_x, newton_uu, xi_it, ze_it, newton_ps, newton_pe,
-                                    newton_h)
-            M1 = eye - GAMMA * newton_h * jac_fs(xi_it, newton_uu, newton_ps)
-            xi_it = xi_it - ca.solve(M1, r1)
-        for _ in range(NEWTON_ITERATIONS):
-            _, r2 = stage_residuals(newton_x, newton_uu, xi_it, ze_it, newton_ps, newton_pe,
-                                    newton_h)
-            M2 = eye - GAMMA * newton_h * jac_fs(ze_it, newton_uu, newton_pe)
-            ze_it = ze_it - ca.solve(M2, r2)
-        del newton_u
-        self.newton = ca.Function("rti_newton", [newton_x, newton_uu, newton_xi, newton_ze,
-                                                 newton_ps, newton_pe, newton_h],
-                                  [xi_it, ze_it])
-
-        # the symbolic linearisation on the reduced variables
-        residuals, time_terms, dyn_rows, path_rows, path_lb, path_ub = [], [], [], [], [], []
-        newton_args = []
-        for k in range(n):
-            h = float(prob.steps[k])
-            Xk = X(k)
-            xk, uprev = Xk[:NX], Xk[NX:]
-            vk = V(k)
-            uk = vk[:NU] * ca.DM(su)
-            sig = vk[NU:NU + NS] * ca.DM(ss)
-            pk, pst, pn = P[lay.node_p(k)], P[lay.stage_p(k)], P[lay.node_p(k + 1)]
-            ps, pe = mparams(pst[0:4], pst[4]), mparams(pn[0:4], pn[4])
-            xi0, ze0 = XI[:, k], ZE[:, k]
-            newton_args.append((xk, uk, ps, pe, h))
-            r1, _ = stage_residuals(xk, uk, xi0, ze0, ps, pe, h)
-            M1 = eye - GAMMA * h * jac_fs(xi0, uk, ps)
-            xi_hat = xi0 - ca.solve(M1, r1)
-            _, r2 = stage_residuals(xk, uk, xi_hat, ze0, ps, pe, h)
-            M2 = eye - GAMMA * h * jac_fs(ze0, uk, pe)
-            ze_hat = ze0 - ca.solve(M2, r2)
-            path, res, mp_node = node(xk, sig, pk)
-            accel = (uk - uprev) * model.progress_rate(xk, mp_node) / h
-            residuals += [np.sqrt(h) * res, np.sqrt(h * w8.steer_accel) * accel[0],
-                          np.sqrt(h * w8.drive_torque_accel) * accel[1],
-                          np.sqrt(h * w8.brake_rate) * (uk[2] - pst[5]),
-                          np.sqrt(h * w8.brake_rate) * (uk[3] - pst[6])]
-            time_terms.append(w8.time * h * ((1.0 - GAMMA) / model.progress_rate(xi_hat, ps)
-                                             + GAMMA / model.progress_rate(ze_hat, pe)))
-            lb, ub = np.full(8, -np.inf), np.zeros(8)
-            if k == 0:
-                lb[6:], ub[6:] = -np.inf, np.inf
-            rows = [path, accel[0] / v.steering.max_accel_radps2]
-            lbs, ubs = [lb, [-1.0]], [ub, [1.0]]
-            if k == n - 1:
-                sig_n = vk[NU + NS:NU + 2 * NS] * ca.DM(ss)
-                path_n, res_n, mp_n = node(ze_hat, sig_n, pn)
-                xdot = model.time_derivative(ze_hat, uk, mp_n)
-                residuals += [np.sqrt(h) * res_n,
-                              np.sqrt(h * w8.terminal_sideslip) * (
-                                  xdot[IX["sideslip_rad"]]
-                                  + w8.k_sideslip_1ps * ze_hat[IX["sideslip_rad"]]),
-                              np.sqrt(h * w8.terminal_error) * (
-                                  xdot[IX["e_m"]] + w8.k_error_1ps * ze_hat[IX["e_m"]])]
-                rows.append(path_n)
-                lbs.append(np.full(8, -np.inf))
-                ubs.append(np.zeros(8))
-            # F(z_k) - X_{k+1} in scaled units: the -I form on X_{k+1}
-            dyn_rows.append((ca.vertcat(ze_hat, uk) - X(k + 1)) / ca.DM(scale_x))
-            path_rows.append(ca.vertcat(*rows))
-            path_lb.append(np.concatenate([np.atleast_1d(a) for a in lbs]))
-            path_ub.append(np.concatenate([np.atleast_1d(a) for a in ubs]))
-        R = ca.vertcat(*residuals)
-        T = ca.sum1(ca.vertcat(*time_terms))
-        g_rows = []
-        for k in range(n):  # per stage: dynamics, then path (the block order HPIPM reads)
-            g_rows += [dyn_rows[k], path_rows[k]]
-        G = ca.vertcat(*g_rows)
+            lin_r = compiled_function(lin_r, "lapkit_rti_stage")
+            lin_t = compiled_function(lin_t, "lapkit_rti_stage_terminal")
+            ev_r = compiled_function(ev_r, "lapkit_rti_eval")
+            ev_t = compiled_function(ev_t, "lapkit_rti_eval_terminal")
+            newton_map = compiled_function(newton_map, "lapkit_rti_newton")
+        self._lin, self._ev, self.newton_map = (lin_r, lin_t), (ev_r, ev_t), newton_map
+        # bounds of G (per stage: dynamics, then path) and the sparsity of A and H
         lbg, ubg = [], []
         for k in range(n):
-            lbg += [np.zeros(NXA), path_lb[k]]
-            ubg += [np.zeros(NXA), path_ub[k]]
+            lb, ub = np.r_[np.full(8, -np.inf), -1.0], np.r_[np.zeros(8), 1.0]
+            if k == 0:  # node 0 is the given lookahead state: its hard rows are free
+                lb[6:8], ub[6:8] = -np.inf, np.inf
+            if k == n - 1:
+                lb, ub = np.r_[lb, np.full(8, -np.inf)], np.r_[ub, np.zeros(8)]
+            lbg += [np.zeros(NXA), lb]
+            ubg += [np.zeros(NXA), ub]
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
-        Jr = ca.jacobian(R, d)
-        H = 2.0 * ca.mtimes(Jr.T, Jr) + HESSIAN_EPS * ca.SX.eye(nred)
-        grad = 2.0 * ca.mtimes(Jr.T, R) + ca.gradient(T, d)
-        A = ca.jacobian(G, d)
-        J = ca.sumsqr(R) + T
-        opts = {}
-        if self.config.compiled:
-            opts = {"jit": True, "compiler": "shell",
-                    "jit_options": {"flags": ["-O2"], "verbose": False}}
-        self.linearise = ca.Function("rti_linearise", [d, XI, ZE, P], [H, grad, A, G, J],
-                                     opts)
+        rows, cols, row0 = [], [], 0
+        self._g_rows = []
+        for k in range(n):
+            o, b, ng = offsets[k], self.block_sizes[k], self.ng[k]
+            r_dyn = row0 + np.arange(NXA)
+            r_path = row0 + NXA + np.arange(ng)
+            self._g_rows.append((r_dyn, r_path))
+            # dF (row-major), −I on X_{k+1}, dpath (row-major): the order of _a_values
+            rows += [np.repeat(r_dyn, b), r_dyn, np.repeat(r_path, b)]
+            cols += [np.tile(o + np.arange(b), NXA), offsets[k + 1] + np.arange(NXA),
+                     np.tile(o + np.arange(b), ng)]
+            row0 += NXA + ng
+        self.n_g = row0
+        rows, cols = np.concatenate(rows), np.concatenate(cols)
+        self.a_sparsity, mapping = ca.Sparsity.triplet(self.n_g, self.nred, rows.tolist(),
+                                                       cols.tolist(), False)
+        # A from the stage Jacobians without leaving CasADi (numpy conversions cost ~0.1 µs
+        # per entry): the nonzeros in triplet order, permuted to the sparsity's order
+        m, br, bt, ngr = n - 1, self.block_sizes[0], self.block_sizes[n - 1], self.ng[0]
+        dFr, dpr = ca.MX.sym("dFr", NXA, br * m), ca.MX.sym("dpr", ngr, br * m)
+        dFt, dpt = ca.MX.sym("dFt", NXA, bt), ca.MX.sym("dpt", self.ng[n - 1], bt)
+        minus = ca.MX(-ca.DM.ones(NXA))
+        parts = []
+        for k in range(m):
+            parts += [ca.vec(dFr[:, k * br:(k + 1) * br].T), minus,
+                      ca.vec(dpr[:, k * br:(k + 1) * br].T)]
+        parts += [ca.vec(dFt.T), minus, ca.vec(dpt.T)]
+        vals = ca.vertcat(*parts)
+        self._assemble_a = ca.Function("rti_assemble_a", [dFr, dpr, dFt, dpt],
+                                       [ca.MX(self.a_sparsity, vals[list(mapping)])])
+        self.h_sparsity = ca.diagcat(*[ca.Sparsity.dense(b, b) for b in self.block_sizes])
         nx_list = [NXA] * (n + 1)
         nu_list = [*self.nv, 0]
-        ng_list = [len(path_lb[k]) for k in range(n)] + [0]
-        self.qp = ca.conic("rti_qp", "hpipm", {"h": H.sparsity(), "a": A.sparsity()},
-                           {"N": n, "nx": nx_list, "nu": nu_list, "ng": ng_list,
+        self.qp = ca.conic("rti_qp", "hpipm", {"h": self.h_sparsity, "a": self.a_sparsity},
+                           {"N": n, "nx": nx_list, "nu": nu_list, "ng": [*self.ng, 0],
                             # the variables are scaled to O(1): a ±1e3 box is inactive and
                             # conditions HPIPM's interior point far better than ±1e8
                             "inf": 1e3, "print_time": False, "error_on_fail": False,
-                            "hpipm": {"iter_max": 60, "mode": "speed", "res_g_max": 1e-6,
-                                      "res_b_max": 1e-8,
-                                      "res_d_max": 1e-8, "res_m_max": 1e-7}})
-        self.nred = nred
+                            "hpipm": {"iter_max": 60, "mode": "speed", "res_g_max": 1e-9,
+                                      "res_b_max": 1e-9,
+                                      "res_d_max": 1e-8, "res_m_max": 1e-8}})
+        self._eye = ca.DM.eye(self.nred)
+        self._h_last = (HESSIAN_EPS * np.eye(NXA)).ravel()
         self._build_maps()
+
+    def _build_newton(self) -> None:
+        """Newton iterations (values only) on one stage's SDIRK2 equations; also returns the
+        Newton matrices at the final iterates (inverted numerically) and the scaled
+        residual."""
+        prob = self.problem
+        fs = prob.model.spatial_derivative
+        zz, uu_, pp_ = ca.SX.sym("zz", NX), ca.SX.sym("uu_", NU), ca.SX.sym("pp_", 9)
+        self._jac_fs = ca.Function("rti_jac_f", [zz, uu_, pp_],
+                                   [ca.jacobian(fs(zz, uu_, pp_), zz)])
+        jac_fs = self._jac_fs
+        eye = ca.DM.eye(NX)
+        nx_, nu_ = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
+        nxi, nze = ca.SX.sym("xi", NX), ca.SX.sym("ze", NX)
+        nps, npe, nh = ca.SX.sym("ps", 9), ca.SX.sym("pe", 9), ca.SX.sym("h")
+
+        def split(xi, ze):
+            res = sdirk2_residuals(fs, nx_, xi, ze, nu_, nps, npe, nh)
+            return res[:NX], res[NX:]
+
+        xi_it, ze_it = nxi, nze
+        for _ in range(NEWTON_ITERATIONS):
+            r1, _ = split(xi_it, ze_it)
+            xi_it = xi_it - ca.solve(eye - GAMMA * nh * jac_fs(xi_it, nu_, nps), r1)
+        for _ in range(NEWTON_ITERATIONS):
+            _, r2 = split(xi_it, ze_it)
+            ze_it = ze_it - ca.solve(eye - GAMMA * nh * jac_fs(ze_it, nu_, npe), r2)
+        r1, r2 = split(xi_it, ze_it)
+        sx = ca.DM(prob_scale(prob, "x"))
+        res_inf = ca.norm_inf(ca.vertcat(r1 / sx, r2 / sx))
+        self.newton = ca.Function(
+            "rti_newton", [nx_, nu_, nxi, nze, nps, npe, nh],
+            [xi_it, ze_it, eye - GAMMA * nh * jac_fs(xi_it, nu_, nps),
+             eye - GAMMA * nh * jac_fs(ze_it, nu_, npe), res_inf])
+
+    def _build_stage(self, terminal: bool) -> dict:
+        """The linearisation of one stage in its own variables ``v_k = [X_k, V_k]``.
+
+        Inputs ``(v, ξ, ζ, M₁⁻¹, M₂⁻¹, λ_dyn, λ_path, P_global, p_node, p_stage, p_next,
+        h)``; outputs the scaled dynamics prediction ``F = [ζ̂, u]/scale`` and its Jacobian,
+        the path rows and their Jacobian, the stage cost and its gradient, the exact reduced
+        Hessian of the stage Lagrangian and the Gauss–Newton Hessian of its least squares.
+        """
+        from lapkit.nmpc.problem import GLOBAL_P, NODE_P, STAGE_P
+
+        prob = self.problem
+        model, st, veh = prob.model, prob.settings, prob.vehicle
+        w8 = st.weights
+        nvk = NU + (2 if terminal else 1) * NS
+        b = NXA + nvk
+        v = ca.SX.sym("v", b)
+        xi, ze = ca.SX.sym("xi", NX), ca.SX.sym("ze", NX)
+        mi1, mi2 = ca.SX.sym("mi1", NX, NX), ca.SX.sym("mi2", NX, NX)
+        Pg = ca.SX.sym("Pg", GLOBAL_P)  # the global block: node_terms/_model_p index only it
+        pk, pst, pn = ca.SX.sym("pk", NODE_P), ca.SX.sym("pst", STAGE_P), ca.SX.sym("pn", NODE_P)
+        h = ca.SX.sym("h")
+        su, ss = ca.DM(prob_scale(prob, "u")), ca.DM(prob_scale(prob, "sigma"))
+        Xs = v[:NXA] * ca.DM(self.scale_X)
+        xk, uprev = Xs[:NX], Xs[NX:]
+        uk = v[NXA:NXA + NU] * su
+        sig = v[NXA + NU:NXA + NU + NS] * ss
+        ps, pe = prob._model_p(Pg, pst[0:4], pst[4]), prob._model_p(Pg, pn[0:4], pn[4])
+        fs = model.spatial_derivative
+
+        def sdirk(xi_k, ze_k):
+            res = sdirk2_residuals(fs, xk, xi_k, ze_k, uk, ps, pe, h)
+            return res[:NX], res[NX:]
+
+        def terms(xi_k, ze_k):
+            path, res, mp_node = prob.node_terms(xk, sig, pk, Pg)
+            accel = (uk - uprev) * model.progress_rate(xk, mp_node) / h
+            sq = ca.sqrt
+            residuals = [sq(h) * res, sq(h * w8.steer_accel) * accel[0],
+                         sq(h * w8.drive_torque_accel) * accel[1],
+                         sq(h * w8.brake_rate) * (uk[2] - pst[5]),
+                         sq(h * w8.brake_rate) * (uk[3] - pst[6])]
+            time_term = w8.time * h * ((1.0 - GAMMA) / model.progress_rate(xi_k, ps)
+                                       + GAMMA / model.progress_rate(ze_k, pe))
+            rows = [path, accel[0] / veh.steering.max_accel_radps2]
+            if terminal:
+                sig_n = v[NXA + NU + NS:NXA + NU + 2 * NS] * ss
+                path_n, res_n, mp_n = prob.node_terms(ze_k, sig_n, pn, Pg)
+                xdot = model.time_derivative(ze_k, uk, mp_n)
+                residuals += [sq(h) * res_n,
+                              sq(h * w8.terminal_sideslip) * (
+                                  xdot[IX["sideslip_rad"]]
+                                  + w8.k_sideslip_1ps * ze_k[IX["sideslip_rad"]]),
+                              sq(h * w8.terminal_error) * (
+                                  xdot[IX["e_m"]] + w8.k_error_1ps * ze_k[IX["e_m"]])]
+                rows.append(path_n)
+            R = ca.vertcat(*residuals)
+            F = ca.vertcat(ze_k, uk) / ca.DM(self.scale_X)
+            return R, ca.sumsqr(R) + time_term, F, ca.vertcat(*rows)
+
+        # condensed: one Newton step with frozen matrices has ξ*'s value and sensitivities
+        r1, _ = sdirk(xi, ze)
+        xi_hat = xi - ca.mtimes(mi1, r1)
+        _, r2 = sdirk(xi_hat, ze)
+        ze_hat = ze - ca.mtimes(mi2, r2)
+        R, J, F, path = terms(xi_hat, ze_hat)
+        ng = path.shape[0]
+        lam_f, lam_p = ca.SX.sym("lam_f", NXA), ca.SX.sym("lam_p", ng)
+        # exact reduced Hessian: L = J + λᵀ[F; path] + μᵀ r in (v, ξ, ζ) with μ from
+        # stationarity in (ξ, ζ): [M₁ 0; −cI M₂]ᵀ μ = −∇_{ξζ}(J + λᵀg), c = (1−γ)/γ, and
+        # H = Sᵀ ∇²L S, S = [I; ∂(ξ̂, ζ̂)/∂v]
+        _, Jf, Ff, pathf = terms(xi, ze)
+        lag = Jf + ca.dot(lam_f, Ff) + ca.dot(lam_p, pathf)
+        g_xi, g_ze = ca.gradient(lag, xi), ca.gradient(lag, ze)
+        mu2 = -ca.mtimes(mi2.T, g_ze)
+        mu1 = ca.mtimes(mi1.T, (1.0 - GAMMA) / GAMMA * mu2 - g_xi)
+        mu_sym = ca.SX.sym("mu", 2 * NX)
+        r1f, r2f = sdirk(xi, ze)
+        W = ca.hessian(lag + ca.dot(mu_sym, ca.vertcat(r1f, r2f)), ca.vertcat(v, xi, ze))[0]
+        W = ca.substitute(W, mu_sym, ca.vertcat(mu1, mu2))
+        S = ca.vertcat(ca.SX.eye(b), ca.jacobian(ca.vertcat(xi_hat, ze_hat), v))
+        H = ca.mtimes([S.T, W, S])
+        Jr = ca.jacobian(R, v)
+        Hgn = 2.0 * ca.mtimes(Jr.T, Jr)
+        grad = 2.0 * ca.mtimes(Jr.T, R) + ca.gradient(J - ca.sumsqr(R), v)
+        ins = [v, xi, ze, mi1, mi2, lam_f, lam_p, Pg, pk, pst, pn, h]
+        if self.hessian_mode == "gauss-newton":
+            H = Hgn + HESSIAN_EPS * ca.DM.eye(b)
+        suffix = ("_terminal" if terminal else "") + ("_gn" if self.hessian_mode != "exact"
+                                                      else "")
+        lin = ca.Function("rti_stage" + suffix, ins,
+                          [F, ca.densify(ca.jacobian(F, v)), path,
+                           ca.densify(ca.jacobian(path, v)), J, grad, ca.densify(H)])
+        ev = ca.Function("rti_eval" + ("_terminal" if terminal else ""),
+                         [v, xi, ze, Pg, pk, pst, pn, h], [Jf, Ff, pathf])
+        return {"lin": lin, "eval": ev, "ng": ng}
 
     def _build_maps(self) -> None:
         """Index maps between the NLP's ``w`` (scaled) and the reduced variables."""
@@ -222,89 +342,325 @@ class RealTimeIteration:
         self.idx_w = idx_w
         nlp = self.problem.nlp
         self.lbd, self.ubd = nlp["lbw"][idx_w].copy(), nlp["ubw"][idx_w].copy()
+        self._x_idx = np.concatenate([np.arange(self.offsets[k], self.offsets[k] + NX)
+                                      for k in range(n)])
+        self._u_idx = np.concatenate([np.arange(self.offsets[k] + NXA,
+                                                self.offsets[k] + NXA + NU) for k in range(n)])
+        self._xnext_idx = np.concatenate([np.arange(self.offsets[k + 1],
+                                                    self.offsets[k + 1] + NXA)
+                                          for k in range(n)]).reshape(n, NXA)
+
+    def _stage_params(self, P):
+        """Per-stage parameter blocks: for the Newton map (model parameters at the stage and
+        end points) and for the stage functions (global, node, stage, next-node blocks)."""
+        from lapkit.nmpc.problem import GLOBAL_P
+
+        prob, lay = self.problem, self.problem.layout
+        n, g0 = lay.n, NX + NU
+        glob = [P[g0], P[g0 + 1]], [P[g0 + 2], P[g0 + 3]]
+        ps, pe = np.empty((9, n)), np.empty((9, n))
+        pk = np.column_stack([P[lay.node_p(k)] for k in range(n)])
+        pn = np.column_stack([P[lay.node_p(k + 1)] for k in range(n)])
+        pst = np.column_stack([P[lay.stage_p(k)] for k in range(n)])
+        for k in range(n):
+            ps[:, k] = [*glob[0], *pst[0:4, k], pst[4, k], *glob[1]]
+            pe[:, k] = [*glob[0], *pn[0:4, k], pn[4, k], *glob[1]]
+        hs = np.asarray(prob.steps, dtype=float)[None, :]
+        pg = np.tile(P[:GLOBAL_P][:, None], (1, n))
+        return {"newton": (ps, pe, hs), "stage": (pg, pk, pst, pn, hs)}
+
+    def _stage_vars(self, z):
+        n, b = self.problem.layout.n, self.block_sizes[0]
+        o = self.offsets[n - 1]
+        return (z[:o].reshape(n - 1, b).T, z[o:o + self.block_sizes[n - 1]])
+
+    def _assemble_g(self, z, F, path):
+        """``G`` per stage: ``[F_k − X_{k+1}, path_k]`` (scaled)."""
+        dyn = F.T - z[self._xnext_idx]  # (n, NXA)
+        parts = []
+        for k in range(self.problem.layout.n):
+            parts += [dyn[k], path[k]]
+        return np.concatenate(parts)
+
+    def _linearise(self, z, xi, ze, mi1, mi2, lam, stage_p):
+        """QP data at ``z``: gradient, constraint Jacobian ``A``, ``G``, cost, Hessian."""
+        n = self.problem.layout.n
+        pg, pk, pst, pn, hs = stage_p["stage"]
+        vr, vt = self._stage_vars(z)
+        lam_f = np.column_stack([lam[r[0]] for r in self._g_rows])
+        lam_p_r = np.column_stack([lam[self._g_rows[k][1]] for k in range(n - 1)])
+        lam_p_t = lam[self._g_rows[n - 1][1]]
+        m = n - 1
+        cut = m * NX
+        out_r = self._lin[0](vr, xi[:, :m], ze[:, :m], mi1[:, :cut], mi2[:, :cut],
+                             lam_f[:, :m], lam_p_r, pg[:, :m], pk[:, :m], pst[:, :m],
+                             pn[:, :m], hs[:, :m])
+        out_t = self._lin[1](vt, xi[:, m], ze[:, m], mi1[:, cut:], mi2[:, cut:], lam_f[:, m],
+                             lam_p_t, pg[:, m], pk[:, m], pst[:, m], pn[:, m], hs[0, m])
+        Fr, dFr, pr, dpr, Jr, gr, Hr = out_r
+        Ft, dFt, pt, dpt, Jt, gt, Ht = out_t
+        A = self._assemble_a(dFr, dpr, dFt, dpt)
+        br = self.block_sizes[0]
+        F = np.column_stack([Fr.full(), Ft.full()])
+        pr = pr.full()
+        path = [pr[:, k] for k in range(m)] + [pt.full().ravel()]
+        G = self._assemble_g(z, F, path)
+        f = float(np.sum(Jr.full()) + float(Jt))
+        grad = np.concatenate([gr.full().T.ravel(), gt.full().ravel(), np.zeros(NXA)])
+        Hr, Ht = Hr.full(), Ht.full()
+        if self.hessian_mode == "gauss-newton":
+            Br, Bt = Hr.reshape(br, m, br).transpose(1, 0, 2), Ht
+        else:
+            Br = _clip(Hr.reshape(br, m, br).transpose(1, 0, 2))
+            Bt = _clip(Ht[None])[0]
+        hnz = np.concatenate([Br.transpose(0, 2, 1).ravel(), Bt.T.ravel(), self._h_last])
+        H = ca.DM(self.h_sparsity, hnz)
+        return grad, A, G, f, H
+
+    def _evaluate(self, z, xi, ze, stage_p):
+        """Cost and ``G`` at ``z`` with the converged stage states (the merit function)."""
+        n = self.problem.layout.n
+        m = n - 1
+        pg, pk, pst, pn, hs = stage_p["stage"]
+        vr, vt = self._stage_vars(z)
+        Jr, Fr, pr = (np.asarray(a) for a in self._ev[0](
+            vr, xi[:, :m], ze[:, :m], pg[:, :m], pk[:, :m], pst[:, :m], pn[:, :m], hs[:, :m]))
+        Jt, Ft, pt = (np.asarray(a) for a in self._ev[1](
+            vt, xi[:, m], ze[:, m], pg[:, m], pk[:, m], pst[:, m], pn[:, m], hs[0, m]))
+        F = np.column_stack([Fr, Ft])
+        G = self._assemble_g(z, F, [pr[:, k] for k in range(m)] + [pt.ravel()])
+        return float(np.sum(Jr) + np.sum(Jt)), G
+
+    def _newton(self, z, xi, ze, stage_p):
+        """Converged SDIRK2 stage and end states at ``z`` and the inverse Newton matrices."""
+        t0 = time.perf_counter()
+        lay = self.problem.layout
+        n = lay.n
+        xs = (z[self._x_idx] * np.tile(self.scale_X[:NX], n)).reshape(n, NX).T
+        us = (z[self._u_idx] * np.tile(self.scale_X[NX:], n)).reshape(n, NU).T
+        ps, pe, hs = stage_p
+        res = np.full(n, np.inf)
+        for attempt in range(NEWTON_MAX_CALLS):
+            if attempt == 2:
+                # not converged from the previous values: restart those stages from x_k (the
+                # natural guess of an implicit step)
+                bad = ~(res < NEWTON_TOL)
+                xi, ze = xi.copy(), ze.copy()
+                xi[:, bad], ze[:, bad] = xs[:, bad], xs[:, bad]
+            xi, ze, m1, m2, res = self.newton_map(xs, us, xi, ze, ps, pe, hs)
+            xi, ze = np.asarray(xi), np.asarray(ze)
+            res = np.asarray(res).ravel()
+            if np.all(res < NEWTON_TOL):
+                break
+        self.last_newton_residuals = res
+        res = float(np.max(res)) if np.all(np.isfinite(res)) else np.inf
+        m1 = np.asarray(m1).reshape(NX, n, NX).transpose(1, 0, 2)
+        m2 = np.asarray(m2).reshape(NX, n, NX).transpose(1, 0, 2)
+        with np.errstate(all="ignore"):
+            try:
+                mi1 = np.linalg.inv(m1).transpose(1, 0, 2).reshape(NX, n * NX)
+                mi2 = np.linalg.inv(m2).transpose(1, 0, 2).reshape(NX, n * NX)
+            except np.linalg.LinAlgError:
+                mi1 = mi2 = np.full((NX, n * NX), np.nan)
+        self.profile.newton_s += time.perf_counter() - t0
+        return xi, ze, mi1, mi2, res
+
+    def _rollout(self, z, xi, ze, stage_p):
+        """From the first stage whose Newton failed: zero rates, each stage state and the
+        next node from one SDIRK2 step (Newton from ``x_k``) of the previous node."""
+        res = getattr(self, "last_newton_residuals", None)
+        n = self.problem.layout.n
+        bad = np.flatnonzero(~(np.asarray(res) < NEWTON_ACCEPT)) if res is not None else []
+        if len(bad) == 0:
+            return z, xi, ze
+        z, xi, ze = z.copy(), xi.copy(), ze.copy()
+        ps, pe, hs = stage_p["newton"]
+        sx, su = self.scale_X[:NX], self.scale_X[NX:]
+        for k in range(int(bad[0]), n):
+            o = self.offsets[k]
+            z[o + NXA:o + NXA + NU] = 0.0
+            xk = z[o:o + NX] * sx
+            a, b_ = xk, xk
+            for _ in range(NEWTON_MAX_CALLS):
+                a, b_, _, _, r = self.newton(xk, np.zeros(NU), a, b_, ps[:, k], pe[:, k],
+                                             hs[0, k])
+                if float(r) < NEWTON_TOL:
+                    break
+            xi[:, k], ze[:, k] = np.asarray(a).ravel(), np.asarray(b_).ravel()
+            o1 = self.offsets[k + 1]
+            z[o1:o1 + NX] = ze[:, k] / sx
+            z[o1 + NX:o1 + NXA] = 0.0 / su
+        return np.clip(z, self.lbd, self.ubd), xi, ze
+
+    def _violation_of(self, G) -> float:
+        """ℓ1 norm of the constraint violation (scaled rows)."""
+        with np.errstate(invalid="ignore"):
+            return float(np.sum(np.maximum(self.lbg - G, 0.0) + np.maximum(G - self.ubg, 0.0)))
+
+    def _merit_point(self, z, xi, ze, stage_p):
+        xi, ze, mi1, mi2, res = self._newton(z, xi, ze, stage_p["newton"])
+        t0 = time.perf_counter()
+        if not res < NEWTON_ACCEPT:
+            return None
+        f, G = self._evaluate(z, xi, ze, stage_p)
+        self.profile.merit_s += time.perf_counter() - t0
+        if not (np.isfinite(f) and np.all(np.isfinite(G))):
+            return None
+        return xi, ze, mi1, mi2, f, G
+
+    def _qp(self, H, grad, A, lba, uba, lbx, ubx):
+        """HPIPM on the QP; a failure is retried with a larger Levenberg term. Returns
+        ``(dz, lam_a, iterations)`` or ``None``."""
+        t0 = time.perf_counter()
+        out = None
+        for eps in (0.0, *HESSIAN_EPS_RETRY):
+            h = H if eps == 0.0 else H + eps * self._eye
+            sol = self.qp(h=h, g=grad, a=A, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
+            stats = self.qp.stats()
+            self.profile.qp_calls += 1
+            dz = np.asarray(sol["x"]).ravel()
+            it = int(stats.get("iter_count", 0) or 0)
+            self.profile.qp_iterations.append(it)
+            ok = bool(stats.get("success", False)) and np.all(np.isfinite(dz))
+            if not ok and np.all(np.isfinite(dz)):
+                # HPIPM stops on MAX_ITER/MIN_STEP close to the solution more often than
+                # not: accept its step when it satisfies the linearised constraints
+                ok = self._qp_violation(A, dz, lba, uba, lbx, ubx) < QP_ACCEPT_VIOLATION
+                if ok:
+                    self.qp_accepted_unconverged += 1
+            if ok:
+                out = dz, np.asarray(sol["lam_a"]).ravel(), it
+                break
+            self.profile.qp_retries += 1
+        self.profile.qp_s += time.perf_counter() - t0
+        return out
+
+    @staticmethod
+    def _qp_violation(A, dz, lba, uba, lbx, ubx) -> float:
+        ad = np.asarray(ca.mtimes(A, ca.DM(dz))).ravel()
+        with np.errstate(invalid="ignore"):
+            return float(max(np.max(np.maximum(lba - ad, 0) + np.maximum(ad - uba, 0)),
+                             np.max(np.maximum(lbx - dz, 0) + np.maximum(dz - ubx, 0))))
 
     # -- one call ---------------------------------------------------------------------------
     def solve(self, w0, P, lam_x0=None, lam_g0=None):
+        """``(w, f, lam_x, lam_g, status, iterations, elapsed)`` like the NLP backends (the
+        multipliers are not returned: the SQP keeps its own)."""
+        start = time.perf_counter()
+        prof = self.profile
+        prof.calls += 1
+        full = not self.rti or self._needs_full
+        if self.rti and full:
+            prof.full_solves += 1
+        w, f, status, iterations = self._sqp(np.array(w0, dtype=float), P, self.max_iter,
+                                             rti=self.rti and not full)
+        if self.rti:
+            self._needs_full = status != "Solve_Succeeded"
+        elapsed = time.perf_counter() - start
+        prof.total_s += elapsed
+        return w, f, None, None, status, iterations, elapsed
+
+    def _sqp(self, w, P, max_iter, rti=False):
         prob, lay = self.problem, self.problem.layout
         n = lay.n
-        w = np.array(w0, dtype=float)
-        start = time.perf_counter()
         scale = prob.scale
         z = w[self.idx_w]
         # X_0 is fixed by the parameters (the NLP's equality, here a box)
         lbd, ubd = self.lbd.copy(), self.ubd.copy()
-        x0_scaled = P[:NXA] / np.concatenate([prob_scale(prob, "x"), prob_scale(prob, "u")])
+        x0_scaled = P[:NXA] / self.scale_X
         # an interior point cannot sit on lb = ub: a 1e-7 (scaled) box keeps HPIPM's
         # complementarity well conditioned and fixes X_0 to far below the NLP tolerance
         lbd[:NXA], ubd[:NXA] = x0_scaled - X0_BOX, x0_scaled + X0_BOX
         z[:NXA] = x0_scaled
         xi = np.column_stack([w[lay.xi(k)] * scale[lay.xi(k)] for k in range(n)])
         ze = np.column_stack([w[lay.zeta(k)] * scale[lay.zeta(k)] for k in range(n)])
-        status, iterations = "Maximum_Iterations_Exceeded", 0
-        f = np.nan
         if not (np.all(np.isfinite(z)) and np.all(np.isfinite(xi)) and np.all(np.isfinite(ze))):
-            return w, f, None, None, "NaN_Detected", 0, time.perf_counter() - start
-        for iterations in range(1, self.max_iter + 1):  # noqa: B007 - reported below
-            xi, ze = self._newton(z, xi, ze, P)
-            if not (np.all(np.isfinite(xi)) and np.all(np.isfinite(ze))):
-                status = "NaN_Detected"
-                break
-            H, grad, A, G, f = self.linearise(z, xi, ze, P)
+            return w, np.nan, "NaN_Detected", 0
+        stage_p = self._stage_params(P)
+        point = self._merit_point(z, xi, ze, stage_p)
+        if point is None:
+            # the SDIRK2 equations of some stage have no solution near the warm start (a
+            # shifted plan's tail can be far off): roll the horizon out from the first such
+            # stage with the rates held at zero, then try again
+            z, xi, ze = self._rollout(z, xi, ze, stage_p)
+            point = self._merit_point(z, xi, ze, stage_p)
+            self.profile.rollouts += 1
+        if point is None:
+            return w, np.nan, "NaN_Detected", 0
+        xi, ze, mi1, mi2, f, G = point
+        # X_N enters only the last dynamics row: put it on the integrated end state (a
+        # shifted warm start has the reference there)
+        oN, oL = self.offsets[n], self.offsets[n - 1]
+        z[oN:oN + NX] = ze[:, n - 1] / self.scale_X[:NX]
+        z[oN + NX:oN + NXA] = z[oL + NXA:oL + NXA + NU] * prob_scale(prob, "u") / \
+            self.scale_X[NX:]
+        f, G = self._evaluate(z, xi, ze, stage_p)
+        status, iterations, nu = "Maximum_Iterations_Exceeded", 0, 0.0
+        lam = self._lam if self._lam is not None else np.zeros(len(self.lbg))
+        for iterations in range(1, max_iter + 1):  # noqa: B007 - reported below
+            t0 = time.perf_counter()
+            grad, A, G, f, H = self._linearise(z, xi, ze, mi1, mi2, lam, stage_p)
+            self.profile.linearise_s += time.perf_counter() - t0
+            self.profile.iterations += 1
             G = np.asarray(G).ravel()
-            sol = self.qp(h=H, g=grad, a=A, lba=self.lbg - G, uba=self.ubg - G,
-                          lbx=lbd - z, ubx=ubd - z)
-            stats = self.qp.stats()
-            dz = np.asarray(sol["x"]).ravel()
-            if not stats.get("success", False):
-                # HPIPM stops on MAX_ITER/MIN_STEP close to the solution more often than not:
-                # accept its step when it satisfies the linearised constraints
-                viol = self._violation(A, dz, self.lbg - G, self.ubg - G, lbd - z, ubd - z)
-                if not (np.isfinite(viol) and viol < QP_ACCEPT_VIOLATION):
-                    status = f"QP_failed_{stats.get('return_status')}"
-                    break
-                self.qp_accepted_unconverged += 1
-            z = z + dz
-            if self.max_iter == 1 or np.max(np.abs(dz)) < self.tol:
+            f = float(f)
+            qp = self._qp(H, grad, A, self.lbg - G, self.ubg - G, lbd - z, ubd - z)
+            if qp is None:
+                status = "QP_failed"
+                break
+            dz, lam_qp, _ = qp
+            grad = np.asarray(grad).ravel()
+            # ℓ1 merit, penalty above the multipliers (with a margin; never decreased)
+            nu = max(nu, 1.5 * float(np.max(np.abs(lam_qp))) + 1e-3)
+            viol = self._violation_of(G)
+            phi0 = f + nu * viol
+            slope = float(grad @ dz) - nu * viol
+            alpha, accepted = 1.0, None
+            while alpha >= MIN_STEP:
+                trial = self._merit_point(z + alpha * dz, xi, ze, stage_p)
+                if trial is not None:
+                    phi = trial[4] + nu * self._violation_of(trial[5])
+                    if phi <= phi0 + ARMIJO * alpha * min(slope, 0.0):
+                        accepted = trial
+                        break
+                alpha *= BACKTRACK
+                self.profile.backtracks += 1
+            if accepted is None:
+                status = "Line_Search_Failed"
+                break
+            z = z + alpha * dz
+            lam = lam + alpha * (lam_qp - lam)
+            xi, ze, mi1, mi2, f, G = accepted
+            if rti and float(np.max(np.abs(dz[:self.offsets[n]]))) < RTI_STEP and alpha == 1.0:
+                # RTI: one step per call while the steps stay small; a large or damped step
+                # means the shifted guess is far from the new optimum: iterate on
                 status = "Solve_Succeeded"
                 break
+            if (abs(float(grad @ dz)) < 1e-2 * self.tol * max(abs(f), 1.0)
+                    and self._violation_of(G) < CONSTRAINT_TOL and alpha == 1.0):
+                status = "Solve_Succeeded"
+                break
+        self._lam = lam if status == "Solve_Succeeded" else None
         if status == "Solve_Succeeded":
-            xi, ze = self._newton(z, xi, ze, P)
-        elapsed = time.perf_counter() - start
+            # X_0 exactly on the lookahead state (the QP's box leaves it 1e-7 free), the stage
+            # states consistent with it
+            z = z.copy()
+            z[:NXA] = x0_scaled
+            xi, ze, *_ = self._newton(z, xi, ze, stage_p["newton"])
+        w = w.copy()
         w[self.idx_w] = z
         for k in range(n):
             w[lay.xi(k)] = xi[:, k] / scale[lay.xi(k)]
             w[lay.zeta(k)] = ze[:, k] / scale[lay.zeta(k)]
-        if status == "Solve_Succeeded":
-            f = float(prob.objective_function()(w, P))
         if not np.all(np.isfinite(w)):
             status = "NaN_Detected"
-        return w, float(f), None, None, status, iterations, elapsed
+        return w, float(f), status, iterations
 
-    @staticmethod
-    def _violation(A, dz, lba, uba, lbx, ubx) -> float:
-        ad = np.asarray(ca.mtimes(A, ca.DM(dz))).ravel()
-        return float(max(np.max(np.maximum(lba - ad, 0) + np.maximum(ad - uba, 0)),
-                         np.max(np.maximum(lbx - dz, 0) + np.maximum(dz - ubx, 0))))
 
-    def _newton(self, z, xi, ze, P):
-        prob, lay = self.problem, self.problem.layout
-        sx = prob_scale(prob, "x")
-        su = prob_scale(prob, "u")
-        g0 = NX + NU
-        xs, us, ps, pe, hs = [], [], [], [], []
-        for k in range(lay.n):
-            o = self.offsets[k]
-            xs.append(z[o:o + NX] * sx)
-            us.append(z[o + NXA:o + NXA + NU] * su)
-            pst, pn = P[lay.stage_p(k)], P[lay.node_p(k + 1)]
-            ps.append([P[g0], P[g0 + 1], *pst[0:4], pst[4], P[g0 + 2], P[g0 + 3]])
-            pe.append([P[g0], P[g0 + 1], *pn[0:4], pn[4], P[g0 + 2], P[g0 + 3]])
-            hs.append(prob.steps[k])
-        if not hasattr(self, "_newton_map"):
-            self._newton_map = self.newton.map(lay.n)
-        xi_new, ze_new = self._newton_map(np.array(xs).T, np.array(us).T, xi, ze,
-                                          np.array(ps).T, np.array(pe).T, np.array(hs)[None, :])
-        return np.asarray(xi_new), np.asarray(ze_new)
+def _clip(blocks: np.ndarray) -> np.ndarray:
+    """Symmetric blocks ``(m, b, b)`` with their eigenvalues clipped at ``HESSIAN_EPS``."""
+    ev, vec = np.linalg.eigh(0.5 * (blocks + blocks.transpose(0, 2, 1)))
+    return (vec * np.maximum(ev, HESSIAN_EPS)[:, None, :]) @ vec.transpose(0, 2, 1)
 
 
 def prob_scale(problem: NmpcProblem, part: str) -> np.ndarray:

@@ -92,7 +92,10 @@ PRESETS: dict[str, SolverConfig] = {
     # compiled, and μ₀ = 1e-5 (fatrop's μ is monotone; it takes the primal warm start only)
     "fatrop-c": SolverConfig(name="fatrop-c", method="fatrop", compiled=True,
                              ipopt_options={"mu_init": 1e-5}),
-    "sqp-gn-hpipm": SolverConfig(name="sqp-gn-hpipm", method="sqp", max_iter=20, tol=1e-6),
-    "rti-hpipm": SolverConfig(name="rti-hpipm", method="rti", max_iter=1),
+    # SQP on the condensed problem, HPIPM on the stages, the convexified exact Hessian,
+    # compiled (lapkit.nmpc.rti): iterated to convergence, or one step per call (RTI)
+    "sqp-gn-hpipm": SolverConfig(name="sqp-gn-hpipm", method="sqp", max_iter=50, tol=1e-6,
+                                 compiled=True),
+    "rti-hpipm": SolverConfig(name="rti-hpipm", method="rti", max_iter=50, compiled=True),
     "tight": SolverConfig(name="tight", max_iter=500, tol=1e-9),
 }
