@@ -100,3 +100,18 @@ def test_ncom_and_candump_read_back(written):
              if f.arbitration_id == 0x201]
     assert len(wheel) == pytest.approx(run.n / 2, abs=2)  # 50 Hz
     assert wheel[10]["WHEEL_SPEED_RL"] == pytest.approx(run.wheel_speed_radps[20, 2], abs=0.02)
+
+
+def test_ukf_tuning_log_from_a_run(short_run):
+    """The run as a UKF tuning log: every input and measurement, finite, 100 Hz; the speed
+    channel is the truth plus the loop's 0.05 m/s noise."""
+    from lapkit.sim.record import ukf_tuning_log
+    from lapkit.ukf.estimator import log_arrays
+
+    _track, vehicle, result = short_run
+    log = ukf_tuning_log(result, vehicle, seed=4)
+    t, W, Z = log_arrays(log)
+    assert t.size == result.samples["t_s"].size and W.shape == (t.size, 12)
+    assert np.all(np.isfinite(Z))
+    truth = np.hypot(result.samples["vx_mps"], result.samples["vy_mps"])
+    assert np.std(Z[:, 1] - truth) == pytest.approx(0.05, rel=0.15)

@@ -49,6 +49,15 @@ class NoiseSettings:
     steer_rad: float = 0.0005
 
 
+#: UKF process-noise spectral densities of (r, V, β, μ_f, μ_r) and initial friction variance
+#: tuned on plant logs (``lapkit.ukf.tune``, L-BFGS-B, 1000 m of Thunderhill West with the
+#: initial guesses 1.15, 0.7 and nominal; docs/simulator.md §2). The filter trusts the lateral
+#: dynamics more and the speed dynamics less than the defaults tuned on the 11-state model.
+PLANT_TUNED_UKF_PSD: tuple[float, float, float, float, float] = (8.4e-4, 2.0e-2, 5.6e-7,
+                                                                 1.5e-6, 2.4e-6)
+PLANT_TUNED_UKF_VARIANCE = 0.1
+
+
 @dataclass(frozen=True)
 class SimSettings:
     """One closed-loop run."""
@@ -75,6 +84,10 @@ class SimSettings:
     #: UKF torque inputs: the actual axle torques after ABS / traction control (what the
     #: torque and brake-pressure sensors report; True) or the actuator states (False).
     ukf_actual_torques: bool = True
+    #: UKF noise: process-noise PSDs and initial friction variance (None: ``UkfSettings``'s
+    #: defaults, tuned on the 11-state model).
+    ukf_process_noise_psd: tuple[float, ...] | None = PLANT_TUNED_UKF_PSD
+    ukf_initial_friction_variance: float | None = PLANT_TUNED_UKF_VARIANCE
     noise: NoiseSettings = field(default_factory=NoiseSettings)
 
     def to_dict(self) -> dict:
@@ -274,7 +287,12 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
 
     mu_f0 = vehicle.tyres.mu_front if st.mu_init is None else st.mu_init
     mu_r0 = vehicle.tyres.mu_rear if st.mu_init is None else st.mu_init
-    ukf = FrictionUKF(vehicle, UkfSettings())
+    ukf_kw = {}
+    if st.ukf_process_noise_psd is not None:
+        ukf_kw["process_noise_psd"] = tuple(st.ukf_process_noise_psd)
+    if st.ukf_initial_friction_variance is not None:
+        ukf_kw["initial_friction_variance"] = float(st.ukf_initial_friction_variance)
+    ukf = FrictionUKF(vehicle, UkfSettings(**ukf_kw))
     ukf.reset(xp[PX["yaw_rate_radps"]], V0, b0, mu_f0, mu_r0, dfz_n=float(xr[IX["dfz_n"]]))
     mu_ctl = [mu_f0, mu_r0]
 

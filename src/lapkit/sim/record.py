@@ -181,3 +181,47 @@ def summarise(result, track, vehicle) -> dict:
                    mu_rear_true_final=float(u["mu_rear_true"][-1]))
     return {k: (round(v, 6) if isinstance(v, float) and math.isfinite(v) else v)
             for k, v in out.items()}
+
+
+def ukf_tuning_log(result, vehicle, plant_settings=None, *, seed: int = 0) -> dict:
+    """A closed-loop run's 100 Hz samples as a UKF log (``lapkit.ukf.tune.TuningRun.log``):
+    the inputs the loop gives the filter (load-weighted rear wheel speed with the true ``dF_z``,
+    actual axle torques after ABS / TC, road, ``a_y,ff``) and ``(r, V, β)``, with the loop's
+    seeded sensor noise. The true friction is ``result.samples["mu_front"]``, ``["mu_rear"]``."""
+    from lapkit.sim.loop import NoiseSettings, rear_wheel_speed
+    from lapkit.sim.plant import PP, PX
+
+    smp = result.samples
+    nz = NoiseSettings(**result.meta["settings"]["noise"]) if "settings" in result.meta \
+        else NoiseSettings()
+    plant = Plant(vehicle, plant_settings)
+    xp = np.column_stack([smp[n] for n in PX])
+    pp = np.column_stack([smp[n] for n in PP])
+    n = xp.shape[0]
+    tq = np.asarray(plant.f_axle_torques.map(n)(xp.T, pp.T)).T
+    speed = np.hypot(xp[:, PX["vx_mps"]], xp[:, PX["vy_mps"]])
+    beta = np.arctan2(xp[:, PX["vy_mps"]], xp[:, PX["vx_mps"]])
+    r = xp[:, PX["yaw_rate_radps"]]
+    omega = np.array([rear_wheel_speed(
+        xp[i, PX["omega_rl_radps"]], xp[i, PX["omega_rr_radps"]], vehicle,
+        yaw_rate_radps=r[i], speed_mps=speed[i], dfz_n=xp[i, PX["dfz_n"]],
+        curvature_1pm=pp[i, PP["curvature_1pm"]], grade_rad=pp[i, PP["grade_rad"]],
+        bank_rad=pp[i, PP["bank_rad"]], dgrade_1pm=pp[i, PP["dgrade_1pm"]],
+        roll_front_share=plant.roll_front) for i in range(n)])
+    rng = np.random.default_rng(seed)
+
+    def noisy(values, sigma):
+        return values + sigma * rng.standard_normal(n)
+
+    return {"t_s": smp["t_s"].copy(),
+            "rear_wheel_speed_radps": noisy(omega, nz.wheel_speed_radps),
+            "e_m": noisy(xp[:, PX["e_m"]], nz.position_m),
+            "dphi_rad": noisy(xp[:, PX["dpsi_rad"]] + beta, nz.angle_rad),
+            "steer_rad": noisy(xp[:, PX["steer_rad"]], nz.steer_rad),
+            "drive_torque_nm": tq[:, 0], "brake_torque_front_nm": tq[:, 1],
+            "brake_torque_rear_nm": tq[:, 2],
+            **{k: pp[:, PP[k]].copy() for k in ("curvature_1pm", "grade_rad", "bank_rad",
+                                                 "dgrade_1pm", "ay_ff_mps2")},
+            "yaw_rate_radps": noisy(r, nz.yaw_rate_radps),
+            "speed_mps": noisy(speed, nz.speed_mps),
+            "sideslip_rad": noisy(beta, nz.sideslip_rad)}
