@@ -39,16 +39,17 @@ def _tight(compiled: bool) -> SolverConfig:
                         compiled=compiled)
 
 
-def _library_is_cached(monkeypatch, problem) -> bool:
-    """Whether the compiled IPOPT library of ``problem`` is in the persistent cache (the
-    compiler is made unavailable, so nothing is built here)."""
+def _library_is_cached(monkeypatch, problem, method: str = "ipopt") -> bool:
+    """Whether the compiled library of ``problem`` for ``method`` is in the persistent cache
+    (the compiler is made unavailable, so nothing is built here)."""
     monkeypatch.setenv("LAPKIT_CACHE_DIR", str(PERSISTENT_CACHE))
     monkeypatch.setattr(codegen, "find_compiler", lambda: None)
-    opts = _InteriorPointBackend.options(problem, _tight(True))
+    config = SolverConfig(method=method, compiled=True)
+    opts = _InteriorPointBackend.options(problem, config)
     nlp = problem.nlp
-    solver = ca.nlpsol("probe", "ipopt", {k: nlp[k] for k in ("x", "p", "f", "g")}, opts)
+    solver = ca.nlpsol("probe", method, {k: nlp[k] for k in ("x", "p", "f", "g")}, opts)
     try:
-        codegen.compile_dependencies(solver, "lapkit_nmpc_ipopt")
+        codegen.compile_dependencies(solver, f"lapkit_nmpc_{method}")
     except codegen.NoCompilerError:
         return False
     finally:
@@ -120,6 +121,28 @@ def test_compiled_solver_builds_once_and_equals_interpreted(setup, monkeypatch):
     assert first.backend.compiled
     monkeypatch.setattr(codegen, "_compile", _no_compile)
     _check_compiled_equals_interpreted(setup, monkeypatch)
+
+
+def test_compiled_fatrop_reaches_the_ipopt_optimum_from_the_cache(setup, monkeypatch):
+    """Fatrop loaded from its library (without ``expand``): the optimum of an independent
+    solver, interpreted IPOPT, on the same problem."""
+    track, vehicle, reference = setup
+    from lapkit.nmpc.problem import NmpcProblem
+    from lapkit.nmpc.settings import NmpcSettings
+
+    if not _library_is_cached(monkeypatch, NmpcProblem(vehicle, NmpcSettings()), "fatrop"):
+        pytest.skip(f"compiled fatrop library not in {PERSISTENT_CACHE} (bench/nmpc.py)")
+    monkeypatch.setenv("LAPKIT_CACHE_DIR", str(PERSISTENT_CACHE))
+    monkeypatch.setattr(codegen, "_compile", _no_compile)
+    fatrop = Nmpc(vehicle, track, reference, config=SolverConfig(
+        name="f", method="fatrop", tol=1e-9, max_iter=300, compiled=True))
+    assert fatrop.backend.compiled
+    ipopt = Nmpc(vehicle, track, reference, config=_tight(False))
+    s0 = 420.0
+    x0 = reference.states_at([s0])[0]
+    a, b = ipopt.solve_from(x0, s0, *MU), fatrop.solve_from(x0, s0, *MU)
+    assert a.success and b.success
+    assert b.objective == pytest.approx(a.objective, rel=1e-6)
 
 
 def _no_compile(*args, **kwargs):

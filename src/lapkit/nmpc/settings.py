@@ -89,9 +89,10 @@ PRESETS: dict[str, SolverConfig] = {
     "ipopt-adaptive-c": SolverConfig(name="ipopt-adaptive-c", warm_start_dual=True,
                                      compiled=True, ipopt_options=_ADAPTIVE_IPOPT),
     "fatrop": SolverConfig(name="fatrop", method="fatrop", ipopt_options={"mu_init": 1e-2}),
-    # compiled, and μ₀ = 1e-5 (fatrop's μ is monotone; it takes the primal warm start only)
+    # compiled, and μ₀ = 1e-3 (fatrop's μ is monotone and it takes the primal warm start
+    # only; 1e-4 and 1e-5 save 2-5 iterations but fail more often in the T2-T3 section)
     "fatrop-c": SolverConfig(name="fatrop-c", method="fatrop", compiled=True,
-                             ipopt_options={"mu_init": 1e-5}),
+                             ipopt_options={"mu_init": 1e-3}),
     # SQP on the condensed problem, HPIPM on the stages, the convexified exact Hessian,
     # compiled (lapkit.nmpc.rti): iterated to convergence, or one step per call (RTI)
     "sqp-gn-hpipm": SolverConfig(name="sqp-gn-hpipm", method="sqp", max_iter=50, tol=1e-6,
