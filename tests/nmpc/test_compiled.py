@@ -180,3 +180,27 @@ def test_compiled_function_falls_back_without_a_compiler(monkeypatch, tmp_path):
     assert float(out([0.5, 2.0])) == pytest.approx(np.sin(0.5) * 2.0, rel=1e-15)
     with pytest.raises(codegen.NoCompilerError):
         codegen.compiled_function(fn, "lapkit_test_fallback", fallback=False)
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler")
+def test_compile_dependencies_builds_caches_and_reuses_a_small_nlp(monkeypatch, tmp_path):
+    """The compile path end to end on a small NLP (Rosenbrock with a constraint): built once,
+    a cache hit the second time (no compiler call), and the compiled solver's optimum is the
+    closed-form one."""
+    monkeypatch.setenv("LAPKIT_CACHE_DIR", str(tmp_path))
+    x = ca.SX.sym("x", 2)
+    p = ca.SX.sym("p")
+    # min (1 - x0)² + 100 (x1 - x0²)² s.t. x0 + x1 = p: on x1 = p - x0
+    nlp = {"x": x, "p": p, "f": (1 - x[0]) ** 2 + 100 * (x[1] - x[0] ** 2) ** 2,
+           "g": x[0] + x[1] - p}
+    opts = {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-12}}
+    solver = ca.nlpsol("s", "ipopt", nlp, opts)
+    so = codegen.compile_dependencies(solver, "lapkit_test_nlp")
+    assert so.is_file() and so.parent == tmp_path / "codegen"
+    monkeypatch.setattr(codegen, "_compile", _no_compile)
+    assert codegen.compile_dependencies(ca.nlpsol("s", "ipopt", nlp, opts),
+                                        "lapkit_test_nlp") == so
+    compiled = ca.nlpsol("s", "ipopt", str(so), opts)
+    sol = compiled(x0=[0.5, 0.5], p=2.0, lbg=0.0, ubg=0.0)
+    # x1 = 2 - x0, x1 = x0² is feasible at x0 = 1: f = 0 there, the global minimum
+    np.testing.assert_allclose(np.asarray(sol["x"]).ravel(), [1.0, 1.0], atol=1e-8)
