@@ -3,9 +3,11 @@
 Generating and compiling the C code of an NLP's functions (objective, constraints and their
 derivatives) takes a minute or more; the result depends only on the symbolic problem, so it
 is stored as ``$LAPKIT_CACHE_DIR/codegen/<name>-<hash>.so`` and loaded on later runs. The
-hash covers the serialized CasADi function, the CasADi version and the compiler flags. Where
-no C compiler is found the callers fall back to CasADi's interpreted functions with a
-one-line :class:`CompileWarning`.
+hash covers the CasADi version, the compiler flags and either the serialized CasADi function
+(:func:`compiled_function`) or the generated C source (:func:`compile_dependencies`, the NLP
+solvers' libraries). The NLP libraries are built with ``-march=native``: a cache directory is
+meant for one machine. Where no C compiler is found the callers fall back to CasADi's
+interpreted functions with a one-line :class:`CompileWarning`.
 """
 
 from __future__ import annotations
