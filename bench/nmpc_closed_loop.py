@@ -115,6 +115,15 @@ def main(argv=None) -> int:
               f"{r['median_iterations']:>5.0f} {r['failures']:>5d} "
               f"{100 * r['fraction_outside_track']:>7.2f}% "
               f"{100 * r['fraction_outside_bounds']:>7.2f}%")
+    for r in rows:
+        prof = r.get("profile")
+        if prof and prof["calls"]:
+            per = {k[:-2]: 1e3 * prof[k] / prof["calls"] for k in
+                   ("newton_s", "linearise_s", "qp_s", "merit_s", "other_s")}
+            print(f"{r['config']}: per call " + ", ".join(f"{k} {v:.1f} ms" for k, v in
+                                                        per.items())
+                  + f"; {prof['iterations'] / prof['calls']:.2f} SQP iterations, "
+                  f"{prof['backtracks']} backtracks, {prof['full_solves']} full solves")
     print(f"\n{distance:.0f} m from s = {s_start:.0f} m (reference "
           f"{rows[0]['reference_time_s']:.3f} s); ratio against {configs[0]}; "
           f"* = stopped early; off trk = samples off the asphalt, off bnd = > 5 cm beyond the "

@@ -642,11 +642,10 @@ class RealTimeIteration:
                 break
         self._lam = lam if status == "Solve_Succeeded" else None
         if status == "Solve_Succeeded":
-            # X_0 exactly on the lookahead state (the QP's box leaves it 1e-7 free), the stage
-            # states consistent with it
+            # X_0 exactly on the lookahead state (the QP's box leaves it ±1e-9 free; the stage
+            # states are not re-solved for that: the residuals stay ~1e-9, scaled)
             z = z.copy()
             z[:NXA] = x0_scaled
-            xi, ze, *_ = self._newton(z, xi, ze, stage_p["newton"])
         w = w.copy()
         w[self.idx_w] = z
         for k in range(n):
