@@ -616,11 +616,14 @@ class RealTimeIteration:
             phi0 = f + nu * viol
             slope = float(grad @ dz) - nu * viol
             alpha, accepted = 1.0, None
+            # RTI: a small step is taken in full (the classical RTI step); the merit decides
+            # only for large ones
+            full_step = rti and float(np.max(np.abs(dz[:self.offsets[n]]))) < RTI_STEP
             while alpha >= MIN_STEP:
                 trial = self._merit_point(z + alpha * dz, xi, ze, stage_p)
                 if trial is not None:
                     phi = trial[4] + nu * self._violation_of(trial[5])
-                    if phi <= phi0 + ARMIJO * alpha * min(slope, 0.0):
+                    if full_step or phi <= phi0 + ARMIJO * alpha * min(slope, 0.0):
                         accepted = trial
                         break
                 alpha *= BACKTRACK
