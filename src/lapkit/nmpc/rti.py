@@ -1,30 +1,31 @@
-"""Gauss–Newton SQP and real-time iteration on the condensed NMPC, HPIPM on the stages.
+"""SQP and real-time iteration on the condensed NMPC, HPIPM on the stages.
 
 The NLP of :mod:`lapkit.nmpc.problem` (paper section III) keeps the SDIRK2 stage state ξ and
 end state ζ as variables with equality path constraints; an OCP-structured QP solver wants
 only states and controls. Each SQP iteration therefore *condenses* the integrator:
 
-1. Newton on each stage's SDIRK2 equations (paper eq. of the discretised model, the
-   transcription's residuals) gives ``ξ*(x_k, u_k)``, ``ζ*(x_k, u_k)`` — ``x_{k+1} = ζ*`` is
-   the exact-integration prediction of multiple shooting;
+1. Newton on each stage's SDIRK2 equations (the transcription's residuals) gives
+   ``ξ*(x_k, u_k)``, ``ζ*(x_k, u_k)`` — ``x_{k+1} = ζ*`` is the exact-integration prediction
+   of multiple shooting;
 2. one more Newton step with the Newton matrices frozen, ``ξ̂ = ξ* − M₁⁻¹ r₁(ξ*; x, u)``
    (``M₁ = I − γh ∂f/∂ξ`` evaluated and inverted numerically), has the value ξ* and by the
    implicit function theorem exactly the sensitivities ``∂ξ/∂(x, u)``; the same for ζ̂;
-3. the cost residuals, the time term and the path constraints are evaluated on ``ξ̂, ζ̂`` and
-   linearised in the reduced variables ``z = [X_k, u_k, σ_k]`` only.
+3. the cost (paper III-A: residuals² and the time term ``w_t Σ ds/ṡ``) and the path
+   constraints are evaluated on ``ξ̂, ζ̂`` and linearised in the reduced variables
+   ``z = [X_k, u_k, σ_k]`` only — per stage, one SX function mapped over the stages.
 
-The QP ``min ½ dᵀ(2JᵀJ + H_t + εI)d + ∇Jᵀd`` — the Gauss–Newton Hessian of the least-squares
-terms, plus ``H_t``, the Hessian of the time term ``w_t Σ ds/ṡ`` (paper III-A) with respect
-to the speed, heading and lateral error of ξ̂, ζ̂ mapped through their sensitivities (positive
-semi-definite by construction) — with the linearised dynamics (``F − x_{k+1}``, the ``−I`` form
-HPIPM expects) and path constraints goes to ``casadi.conic("hpipm")`` with ``N, nx, nu, ng``
-given explicitly.
+The QP Hessian is the exact reduced Hessian of the Lagrangian ``J + λᵀg + μᵀr`` (μ of the
+SDIRK2 equations from stationarity in ξ, ζ; λ the previous QP's multipliers), each stage block
+eigenvalue-clipped at ``HESSIAN_EPS`` (``HESSIAN_MODE = "gauss-newton"``: ``2JᵀJ + εI``). With
+the linearised dynamics (``F − x_{k+1}``, the ``−I`` form HPIPM expects) and path
+constraints it goes to ``casadi.conic("hpipm")`` with ``N, nx, nu, ng`` given explicitly.
 
 * ``method="sqp"`` iterates to a KKT point of the NLP, globalised by a backtracking line search
   on the ℓ1 merit ``J + ν‖c‖₁`` (ν above the QP's largest multiplier); a failed QP is retried
   with a larger Levenberg term.
-* ``method="rti"`` takes one such step per call from the shifted previous solution; the first
-  call and every call after a failure are solved to convergence instead.
+* ``method="rti"`` takes one step per call from the shifted previous solution (in full when
+  small, else under the line search and iterated on); the first call and every call after a
+  failure are solved to convergence instead.
 """
 
 from __future__ import annotations
