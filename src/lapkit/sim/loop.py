@@ -55,7 +55,10 @@ class NoiseSettings:
 #: dynamics more and the speed dynamics less than the defaults tuned on the 11-state model.
 PLANT_TUNED_UKF_PSD: tuple[float, float, float, float, float] = (8.4e-4, 2.0e-2, 5.6e-7,
                                                                  1.5e-6, 2.4e-6)
-PLANT_TUNED_UKF_VARIANCE = 0.1
+#: The tuning put the initial friction variance at its bound (0.1, fast convergence from the
+#: dataset's 0.7 / 1.15 guesses); online that lets the first seconds of a flying start throw
+#: the front estimate to 1.3, so the simulator keeps the default 0.01 (docs/simulator.md §2).
+PLANT_TUNED_UKF_VARIANCE = None
 
 
 @dataclass(frozen=True)
