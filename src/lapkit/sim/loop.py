@@ -23,7 +23,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from lapkit.model import IX, NX, STATE_NAMES
+from lapkit.model import IX, NX, STATE_NAMES, topology
 from lapkit.sim.friction import FrictionProfile, constant
 from lapkit.sim.plant import NPP, PP, PX, CompiledStep, Plant, PlantSettings
 from lapkit.ukf.settings import UKF_INPUT_NAMES
@@ -217,11 +217,12 @@ def rear_wheel_speed(omega_rl: float, omega_rr: float, vehicle, *, yaw_rate_radp
     m, h, L = c.mass_kg, c.cg_height_m, c.wheelbase_m
     lam_r = 1.0 - (roll_front_share if roll_front_share is not None
                    else c.cg_to_rear_axle_m / L)
-    a_v = (-dgrade_1pm * math.cos(bank_rad)
-           - curvature_1pm * math.sin(bank_rad) * math.cos(grade_rad)) * speed_mps**2
-    fz_rear = m * (g * math.cos(grade_rad) * math.cos(bank_rad) + a_v) * c.cg_to_front_axle_m / L
+    a_v = topology.vertical_acceleration(curvature_1pm, grade_rad, bank_rad, dgrade_1pm,
+                                         speed_mps)
+    _, fz_rear = topology.static_axle_loads(m, c.cg_to_front_axle_m, c.cg_to_rear_axle_m, g,
+                                            grade_rad, bank_rad, a_v)
     fz_rear = max(fz_rear + dfz_n, 0.05 * m * g)
-    f_gy = -m * g * math.cos(grade_rad) * math.sin(bank_rad)
+    _, f_gy = topology.gravity_forces(m, g, grade_rad, bank_rad)
     d_r = lam_r * h * (m * yaw_rate_radps * speed_mps - f_gy) / c.track_width_rear_m
     w = min(max(0.5 + d_r / fz_rear, 0.0), 1.0)
     return (1.0 - w) * omega_rl + w * omega_rr
