@@ -138,11 +138,11 @@ class Nmpc:
     # A new plan starts at the lookahead point, ~50 ms ahead of the car; until the car gets
     # there the previous plan is the one in force (paper III-B-1). So the plans are kept
     # newest first and each s is served by the newest plan that covers it, else the reference.
-    def _covering(self, s: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                        np.ndarray]]:
+    def _covering(self, s: np.ndarray, plans=None) -> list[tuple[np.ndarray, np.ndarray,
+                                                                   np.ndarray, np.ndarray]]:
         free = np.ones(len(s), dtype=bool)
         parts = []
-        for plan_s, plan_x, plan_u in self._plans:
+        for plan_s, plan_x, plan_u in (self._plans if plans is None else plans):
             mask = free & (s >= plan_s[0]) & (s <= plan_s[-1])
             if np.any(mask):
                 parts.append((mask, plan_s, plan_x, plan_u))
@@ -150,10 +150,10 @@ class Nmpc:
         parts.append((free, None, None, None))
         return parts
 
-    def _plan_states(self, s: np.ndarray) -> np.ndarray:
+    def _plan_states(self, s: np.ndarray, plans=None) -> np.ndarray:
         s = np.asarray(s, dtype=float)
         out = np.empty((len(s), NX))
-        for mask, plan_s, plan_x, _ in self._covering(s):
+        for mask, plan_s, plan_x, _ in self._covering(s, plans):
             if not np.any(mask):
                 continue
             if plan_s is None:
@@ -163,10 +163,10 @@ class Nmpc:
                                              for j in range(NX)])
         return out
 
-    def _plan_inputs(self, s: np.ndarray) -> np.ndarray:
+    def _plan_inputs(self, s: np.ndarray, plans=None) -> np.ndarray:
         s = np.asarray(s, dtype=float)
         out = np.empty((len(s), NU))
-        for mask, plan_s, _, plan_u in self._covering(s):
+        for mask, plan_s, _, plan_u in self._covering(s, plans):
             if not np.any(mask):
                 continue
             if plan_s is None:
@@ -232,15 +232,18 @@ class Nmpc:
             1.0 - p[2] * x[IX["e_m"]])
 
     # -- one NMPC call --------------------------------------------------------------------------
-    def warm_start(self, s0: float, x0: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
-        """Previous solution shifted to the new nodes (else the reference)."""
+    def warm_start(self, s0: float, x0: np.ndarray, u_prev: np.ndarray, *,
+                   from_reference: bool = False) -> np.ndarray:
+        """Previous solution shifted to the new nodes (else, or ``from_reference``, the
+        reference)."""
         lay, prob = self.problem.layout, self.problem
+        plans = () if from_reference else None
         s_nodes = node_positions(s0, prob.steps)
         s_stage = s_nodes[:-1] + 0.5 * prob.steps
-        X = self._plan_states(s_nodes)
+        X = self._plan_states(s_nodes, plans)
         X[0] = x0
-        XI = self._plan_states(s_stage)
-        U = self._plan_inputs(s_nodes[:-1])
+        XI = self._plan_states(s_stage, plans)
+        U = self._plan_inputs(s_nodes[:-1], plans)
         w = np.zeros(lay.n_w)
         for k in range(lay.n + 1):
             w[lay.x(k)] = X[k]
@@ -273,11 +276,7 @@ class Nmpc:
                 and getattr(self.backend, "retry_from_reference", False)):
             # the SQP backends cannot start from a shifted plan whose integration fails: once
             # more from the reference (the plans stay in force for the commands)
-            plans, self._plans = self._plans, deque(maxlen=self._plans.maxlen)
-            try:
-                w0 = self.warm_start(s0, x0, u_prev)
-            finally:
-                self._plans = plans
+            w0 = self.warm_start(s0, x0, u_prev, from_reference=True)
             w, f, lam_x, lam_g, status, iters2, elapsed2 = self.backend.solve(w0, P)
             iters, elapsed = iters + iters2, elapsed + elapsed2
         w = w * self.problem.scale
