@@ -47,7 +47,8 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-DEFAULT_CONFIGS = ("paper", "ipopt-warm", "ipopt-warm-c", "ipopt-adaptive-c", "fatrop",
+DEFAULT_CONFIGS = ("paper", "ipopt-warm", "ipopt-warm-c", "ipopt-adaptive-c", "ipopt-compact-c",
+                   "fatrop",
                    "fatrop-c", "sqp-gn-hpipm", "rti-hpipm")
 QUICK_M = 300.0
 S_START_M = 50.0

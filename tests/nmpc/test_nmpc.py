@@ -62,6 +62,40 @@ def test_fatrop_and_ipopt_agree_on_the_same_problem(setup):
                                atol=1e-3)
 
 
+def test_compact_nlp_has_the_optimum_of_the_stage_wise_one(setup):
+    """The identity rows substituted out (NmpcProblem.compact): IPOPT reaches the same
+    optimum, and the expanded solution satisfies every row of the stage-wise NLP."""
+    import casadi as ca
+
+    track, vehicle, reference = setup
+    s0 = 900.0
+    x0 = reference.states_at([s0])[0]
+    full = Nmpc(vehicle, track, reference, config=SolverConfig(name="t", tol=1e-9,
+                                                               max_iter=300))
+    compact = Nmpc(vehicle, track, reference, config=SolverConfig(
+        name="c", tol=1e-9, max_iter=300, compact=True))
+    prob = full.problem
+    assert len(prob.compact.keep) < 0.7 * prob.layout.n_w
+    a = full.solve_from(x0, s0, *MU)
+    b = compact.solve_from(x0, s0, *MU)
+    assert a.success and b.success
+    assert b.objective == pytest.approx(a.objective, rel=1e-7)
+    # the states agree to 1e-5 of their typical magnitudes
+    assert np.max(np.abs(b.states - a.states) / prob.scale[:11]) < 1e-5
+    # the compact solution, expanded, in the full NLP's own constraint function
+    nlp = prob.nlp
+    g = ca.Function("g", [nlp["x"], nlp["p"]], [nlp["g"]])
+    P = compact.last_parameters
+    gw = np.asarray(g(compact._w, P)).ravel()
+    assert np.all(gw >= nlp["lbg"] - 1e-7) and np.all(gw <= nlp["ubg"] + 1e-7)
+    lay = prob.layout
+    w = compact._w * prob.scale
+    for k in range(lay.n):
+        np.testing.assert_array_equal(w[lay.zeta(k)], w[lay.x(k + 1)])
+        np.testing.assert_array_equal(w[lay.u_prev(k + 1)], w[lay.u(k)])
+    np.testing.assert_allclose(w[lay.x(0)], x0, rtol=1e-12)
+
+
 def test_a_failed_solve_is_data_and_keeps_the_previous_plan(setup):
     track, vehicle, reference = setup
     ctl = Nmpc(vehicle, track, reference, config=SolverConfig(name="capped", max_iter=2))

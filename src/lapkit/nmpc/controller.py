@@ -56,14 +56,20 @@ class _InteriorPointBackend:
     """
 
     def __init__(self, problem: NmpcProblem, config: SolverConfig) -> None:
-        nlp = problem.nlp
+        if config.compact and config.method != "ipopt":
+            raise LapkitError(f"solver configuration {config.name!r}: 'compact' is for "
+                              "IPOPT only (fatrop needs the stage-wise form)")
+        self.compact = problem.compact if config.compact else None
+        nlp = problem.nlp if self.compact is None else {**self.compact.nlp,
+                                                        **_bounds(self.compact)}
         opts = self.options(problem, config)
         problem_dict = {k: nlp[k] for k in ("x", "p", "f", "g")}
         solver = ca.nlpsol("lapkit_nmpc", config.method, problem_dict, opts)
         self.compiled = False
         if config.compiled:
             try:
-                so = compile_dependencies(solver, f"lapkit_nmpc_{config.method}")
+                so = compile_dependencies(
+                    solver, f"lapkit_nmpc_{config.method}" + ("_compact" if config.compact else ""))
             except LapkitError as err:  # no compiler, or the compile failed
                 warn_uncompiled(f"solver configuration {config.name!r}", err)
             else:
@@ -89,6 +95,10 @@ class _InteriorPointBackend:
                           "tol": config.tol, "linear_solver": "mumps", **config.ipopt_options}}
 
     def solve(self, w0, P, lam_x0=None, lam_g0=None):
+        """Solve from ``w0`` (full layout, scaled); the multipliers are the solver's own
+        (compact: of the compact NLP) and only meant to be handed back on the next call."""
+        if self.compact is not None:
+            w0 = w0[self.compact.keep]
         args = {"x0": w0, "p": P, "lbx": self.lbw, "ubx": self.ubw, "lbg": self.lbg,
                 "ubg": self.ubg}
         if self.warm_dual and lam_x0 is not None:
@@ -102,9 +112,16 @@ class _InteriorPointBackend:
             status = "Solve_Succeeded"  # fatrop reports a numeric flag
         elif status == "1":
             status = "Maximum_Iterations_Exceeded"
-        return (np.asarray(sol["x"]).ravel(), float(sol["f"]),
+        w = np.asarray(sol["x"]).ravel()
+        if self.compact is not None:
+            w = self.compact.expand(w, np.asarray(P, dtype=float))
+        return (w, float(sol["f"]),
                 np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel(),
                 status, int(stats.get("iter_count", -1)), elapsed)
+
+
+def _bounds(compact) -> dict:
+    return {"lbw": compact.lbw, "ubw": compact.ubw, "lbg": compact.lbg, "ubg": compact.ubg}
 
 
 class Nmpc:
@@ -133,6 +150,7 @@ class Nmpc:
         self._lam: tuple[np.ndarray, np.ndarray] | None = None
         self.failures = 0
         self.calls = 0
+        self.last_parameters: np.ndarray | None = None
 
     # -- the plan as a function of s -----------------------------------------------------------
     # A new plan starts at the lookahead point, ~50 ms ahead of the car; until the car gets
@@ -269,6 +287,7 @@ class Nmpc:
         P = fill_parameters(self.problem, x0=x0, u_prev=u_prev, s0=s0, mu_front=mu_front,
                             mu_rear=mu_rear, track=self.track, reference=self.reference,
                             margin_m=self.margin_m)
+        self.last_parameters = P  #: the NLP's parameter vector of the latest call
         w0 = self.warm_start(s0, x0, u_prev)
         lam_x, lam_g = self._lam if self._lam is not None else (None, None)
         w, f, lam_x, lam_g, status, iters, elapsed = self.backend.solve(w0, P, lam_x, lam_g)

@@ -119,6 +119,24 @@ class Layout:
         return slice(start, start + STAGE_P)
 
 
+@dataclass(frozen=True)
+class CompactNlp:
+    """:attr:`NmpcProblem.compact`: the NLP on ``w_c`` and the maps to and from ``w``."""
+
+    nlp: dict  #: {"x", "p", "f", "g"} in ``w_c`` (scaled)
+    keep: np.ndarray  #: w_c = w[keep]
+    source: np.ndarray  #: w = [w_c, X_0 / scale][source]
+    lbw: np.ndarray
+    ubw: np.ndarray
+    lbg: np.ndarray
+    ubg: np.ndarray
+    x0_scale: np.ndarray
+
+    def expand(self, w_c: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """The full (scaled) ``w`` of a compact one."""
+        return np.concatenate([w_c, P[:NXA] / self.x0_scale])[self.source]
+
+
 class NmpcProblem:
     """Symbolic NLP of the NMPC for one vehicle and settings (SX; small enough to expand)."""
 
@@ -202,6 +220,7 @@ class NmpcProblem:
         # path equality of stage 0.
         g_parts, lbg, ubg = [], [], []
         residuals, time_terms = [], []
+        identity_rows = []  # rows that only restate X_{k+1} = [ζ_k, u_k] and X_0 = P
         for k in range(n):
             h = float(self.steps[k])
             xk, u_before = w[lay.x(k)], w[lay.u_prev(k)]
@@ -250,6 +269,8 @@ class NmpcProblem:
                 stage_g.append(path_n)
                 stage_lb.append(path_lb)
                 stage_ub.append(path_ub)
+            row0 = sum(int(part.shape[0]) for part in g_parts)
+            identity_rows += range(row0, row0 + (2 if k == 0 else 1) * NXA)
             g_parts += stage_g
             lbg += stage_lb
             ubg += stage_ub
@@ -259,9 +280,50 @@ class NmpcProblem:
         T = ca.sum1(ca.vertcat(*time_terms))
         J = ca.sumsqr(R) + T
         return {"x": w_scaled, "p": P, "f": J, "g": g, "residuals": R, "time": T,
+                "identity_rows": np.asarray(identity_rows, dtype=int),
                 "lbg": np.concatenate([np.atleast_1d(a) for a in lbg]),
                 "ubg": np.concatenate([np.atleast_1d(a) for a in ubg]),
                 "lbw": lbw / self.scale, "ubw": ubw / self.scale}
+
+    @cached_property
+    def compact(self) -> CompactNlp:
+        """The same NLP with its identity rows eliminated (for IPOPT).
+
+        SDIRK2 with γ = 1 − 1/√2 is stiffly accurate: its end state ζ_k *is* x_{k+1}, and
+        the stage state carries u_{k−1}, which is u_{k−1} of the previous stage; X_0 is the
+        parameter. The stage-wise form keeps them as variables tied by equality rows because
+        structure-exploiting solvers need ``X_{k+1} = F(X_k, U_k)``; a general sparse
+        interior point does not, and each such pair of a variable and a row only enlarges
+        its KKT system (a third of it). Substituting them out gives the same problem with
+        ``w_c`` = [x_k (k ≥ 1), u_k, ξ_k, σ_k].
+        """
+        nlp, lay = self.nlp, self.layout
+        n = lay.n
+        # every entry of the full w (scaled) as an entry of [w_c, X_0 / scale]
+        source = np.full(lay.n_w, -1)
+        fixed = np.zeros(lay.n_w, dtype=bool)
+        fixed[lay.X(0)] = True
+        for k in range(1, n + 1):
+            fixed[lay.u_prev(k)] = True
+        for k in range(n):
+            fixed[lay.zeta(k)] = True
+        keep = np.flatnonzero(~fixed)
+        source[keep] = np.arange(len(keep))
+        n_c = len(keep)
+        source[lay.X(0)] = n_c + np.arange(NXA)
+        for k in range(n):
+            source[lay.zeta(k)] = source[lay.x(k + 1)]
+            source[lay.u_prev(k + 1)] = source[lay.u(k)]
+        # (the scales of ζ_k and x_{k+1}, u_{k-1} and u_k agree, so the scaled values do)
+        w_c = ca.SX.sym("w_c", n_c)
+        P = nlp["p"]
+        x0_scaled = P[:NXA] / ca.DM(self.scale[lay.X(0)])
+        w_full = ca.vertcat(w_c, x0_scaled)[source.tolist()]
+        rows = np.setdiff1d(np.arange(nlp["g"].shape[0]), nlp["identity_rows"])
+        f, g = ca.substitute([nlp["f"], nlp["g"][rows.tolist()]], [nlp["x"]], [w_full])
+        return CompactNlp(nlp={"x": w_c, "p": P, "f": f, "g": g}, keep=keep, source=source,
+                          lbw=nlp["lbw"][keep], ubw=nlp["ubw"][keep], lbg=nlp["lbg"][rows],
+                          ubg=nlp["ubg"][rows], x0_scale=self.scale[lay.X(0)])
 
     @cached_property
     def scale(self) -> np.ndarray:

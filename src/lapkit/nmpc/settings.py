@@ -64,6 +64,9 @@ class SolverConfig:
     tol: float = 1e-6
     compiled: bool = False  #: C code generated and compiled (cached on disk by hash)
     warm_start_dual: bool = False
+    #: IPOPT on :attr:`NmpcProblem.compact` (ζ_k = x_{k+1}, u_{k−1} and X_0 substituted
+    #: out: the same problem, a third fewer variables and rows)
+    compact: bool = False
     ipopt_options: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -88,6 +91,10 @@ PRESETS: dict[str, SolverConfig] = {
     # own row/column scaling (the NLP is scaled already)
     "ipopt-adaptive-c": SolverConfig(name="ipopt-adaptive-c", warm_start_dual=True,
                                      compiled=True, ipopt_options=_ADAPTIVE_IPOPT),
+    # + the identity rows eliminated (NmpcProblem.compact)
+    "ipopt-compact-c": SolverConfig(name="ipopt-compact-c", warm_start_dual=True,
+                                    compiled=True, compact=True,
+                                    ipopt_options=_ADAPTIVE_IPOPT),
     "fatrop": SolverConfig(name="fatrop", method="fatrop", ipopt_options={"mu_init": 1e-2}),
     # compiled, and μ₀ = 1e-3 (fatrop's μ is monotone and it takes the primal warm start
     # only; 1e-4 and 1e-5 save 2-5 iterations but fail more often in the T2-T3 section)
