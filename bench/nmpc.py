@@ -49,7 +49,7 @@ import numpy as np  # noqa: E402
 
 DEFAULT_CONFIGS = ("paper", "ipopt-warm", "ipopt-warm-c", "ipopt-adaptive-c", "ipopt-compact-c",
                    "fatrop",
-                   "fatrop-c", "sqp-gn-hpipm", "rti-hpipm")
+                   "fatrop-c", "sqp-gn-hpipm", "rti-hpipm", "rti-hpipm-nosplit")
 QUICK_M = 300.0
 S_START_M = 50.0
 

@@ -105,6 +105,8 @@ def test_sqp_solution_is_a_kkt_point_of_the_full_nlp(setup, sqp):
 
 
 RTI = SolverConfig(name="rti-test", method="rti", max_iter=60, tol=1e-6)
+RTI_SPLIT = SolverConfig(name="rti-split-test", method="rti", max_iter=60, tol=1e-6,
+                         split=True)
 
 
 def _drive(setup, config, s0, distance):
@@ -142,3 +144,41 @@ def test_rti_closed_loop_matches_the_converged_controller_over_a_short_section(s
     t_sqp = rec_sqp.t_s[-1] * distance / (rec_sqp.s_m[-1] - s0)
     t_rti = rec_rti.t_s[-1] * distance / (rec_rti.s_m[-1] - s0)
     assert t_rti == pytest.approx(t_sqp, rel=1e-2)
+
+
+def test_split_rti_feedback_is_the_rti_step_when_the_prediction_is_exact(setup):
+    """Preparation at the predicted next state, then feedback with that very state: the
+    same QP as the one-phase RTI step linearised inside the call, so the same plan."""
+    track, vehicle, reference = setup
+    split = Nmpc(vehicle, track, reference, config=RTI_SPLIT)
+    plain = Nmpc(vehicle, track, reference, config=RTI)
+    s0, s1 = 1000.0, 1002.0
+    x0 = reference.states_at([s0])[0]
+    for ctl in (split, plain):  # the same history: a converged call, then a normal one
+        assert ctl.solve_from(x0, s0, *MU).success
+        assert ctl.solve_from(split._plan_states(np.array([s1]))[0], s1, *MU).success
+    s2 = 2 * s1 - s0  # the split controller's prediction: the last advance again
+    x2 = split._plan_states(np.array([s2]))[0]
+    a = split.solve_from(x2, s2, *MU)
+    b = plain.solve_from(x2, s2, *MU)
+    assert a.success and b.success and b.iterations == 1
+    assert split.backend.profile.feedbacks == 1  # answered by the feedback phase alone
+    assert a.preparation_time_s > 0.0 and b.preparation_time_s == 0.0
+    scale = split.problem.scale[:11]
+    assert np.max(np.abs(a.states - b.states) / scale) < 1e-9
+    assert np.max(np.abs(a.inputs - b.inputs) / split.problem.scale[11:15]) < 1e-9
+    assert a.objective == pytest.approx(b.objective, rel=1e-9)
+
+
+def test_split_rti_closed_loop_answers_from_the_feedback_phase(setup):
+    """The split RTI in closed loop over the section of the test above: on the asphalt, no
+    failures, most calls answered by the QP alone, and the time of the one-phase RTI."""
+    track = setup[0]
+    s0, distance = 1000.0, 60.0
+    split, rec_split = _drive(setup, RTI_SPLIT, s0, distance)
+    _, rec_plain = _drive(setup, RTI, s0, distance)
+    assert _on_track(track, rec_split) and split.failures == 0
+    assert split.backend.profile.feedbacks >= 0.7 * len(rec_split.results)
+    t_split = rec_split.t_s[-1] * distance / (rec_split.s_m[-1] - s0)
+    t_plain = rec_plain.t_s[-1] * distance / (rec_plain.s_m[-1] - s0)
+    assert t_split == pytest.approx(t_plain, rel=2e-3)

@@ -28,6 +28,10 @@ MEASURED = tuple(IX[k] for k in ("yaw_rate_radps", "speed_mps", "sideslip_rad", 
                                  "dphi_rad"))
 SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 LOOKAHEAD_SUBSTEPS = 5
+#: split RTI: the next call's s0 is predicted as this call's plus the last advance; a call
+#: further than this from the prediction is linearised afresh
+SPLIT_S_TOLERANCE_M = 0.25
+MAX_PREDICTED_ADVANCE_M = 10.0
 
 
 @dataclass(frozen=True)
@@ -43,6 +47,9 @@ class PlanResult:
     s_nodes_m: np.ndarray
     states: np.ndarray  # (N+1, NX) of the plan in use after this call
     inputs: np.ndarray  # (N, NU)
+    #: split RTI: the preparation phase run after this call for the next one (seconds);
+    #: ``solve_time_s`` is then the feedback phase alone
+    preparation_time_s: float = 0.0
 
 
 class _InteriorPointBackend:
@@ -151,6 +158,8 @@ class Nmpc:
         self.failures = 0
         self.calls = 0
         self.last_parameters: np.ndarray | None = None
+        self._last_s0: float | None = None  #: s0 of the previous call
+        self._prepared_s0: float | None = None  #: split RTI: s0 the backend is prepared for
 
     # -- the plan as a function of s -----------------------------------------------------------
     # A new plan starts at the lookahead point, ~50 ms ahead of the car; until the car gets
@@ -288,9 +297,21 @@ class Nmpc:
                             mu_rear=mu_rear, track=self.track, reference=self.reference,
                             margin_m=self.margin_m)
         self.last_parameters = P  #: the NLP's parameter vector of the latest call
-        w0 = self.warm_start(s0, x0, u_prev)
-        lam_x, lam_g = self._lam if self._lam is not None else (None, None)
-        w, f, lam_x, lam_g, status, iters, elapsed = self.backend.solve(w0, P, lam_x, lam_g)
+        split = getattr(self.backend, "split", False)
+        s_measured, out = s0, None
+        if split and self._prepared_s0 is not None and \
+                abs(self._prepared_s0 - s0) <= SPLIT_S_TOLERANCE_M:
+            # real-time iteration, feedback phase: the QP prepared at the predicted s0 with
+            # the measured state (the plan's nodes stay the prepared ones, ≤ 0.25 m off)
+            out = self.backend.feedback(P)
+            if out is not None:
+                s0 = self._prepared_s0
+        self._prepared_s0 = None
+        if out is None:
+            w0 = self.warm_start(s0, x0, u_prev)
+            lam_x, lam_g = self._lam if self._lam is not None else (None, None)
+            out = self.backend.solve(w0, P, lam_x, lam_g)
+        w, f, lam_x, lam_g, status, iters, elapsed = out
         if (status not in SUCCESS and self._plans
                 and getattr(self.backend, "retry_from_reference", False)):
             # the SQP backends cannot start from a shifted plan whose integration fails: once
@@ -311,10 +332,34 @@ class Nmpc:
         else:
             self.failures += 1
             self._lam = None
+        prep_s = 0.0
+        if split and ok:
+            f, prep_s = self._prepare_next(w / self.problem.scale, P, s_measured, f,
+                                           mu_front, mu_rear)
+        self._last_s0 = s_measured
         if self.plan_x is None:
             plan_s, plan_x = s_nodes, self.reference.states_at(s_nodes)
             plan_u = self.reference.inputs_at(s_nodes[:-1])
         else:
             plan_s, plan_x, plan_u = self.plan_s, self.plan_x, self.plan_u
         return PlanResult(status, ok, iters, elapsed, f if ok else math.nan, s0, plan_s,
-                          plan_x, plan_u)
+                          plan_x, plan_u, prep_s)
+
+    def _prepare_next(self, w_scaled, P, s0, f, mu_front, mu_rear) -> tuple[float, float]:
+        """Split RTI, after a successful call: the NLP's objective of the new plan, and the
+        preparation phase for the next call at this call's ``s0`` (as given, not the
+        prepared one) advanced by the last advance, from the new plan. Returns
+        ``(objective, seconds)``."""
+        start = time.perf_counter()
+        f = self.backend.objective_at(w_scaled, P)
+        advance = s0 - self._last_s0 if self._last_s0 is not None else math.nan
+        if 0.0 < advance < MAX_PREDICTED_ADVANCE_M:
+            s_next = s0 + advance
+            x_next = self._plan_states(np.array([s_next]))[0]
+            u_next = self._plan_inputs(np.array([s_next]))[0]
+            P_next = fill_parameters(self.problem, x0=x_next, u_prev=u_next, s0=s_next,
+                                     mu_front=mu_front, mu_rear=mu_rear, track=self.track,
+                                     reference=self.reference, margin_m=self.margin_m)
+            self.backend.prepare(self.warm_start(s_next, x_next, u_next), P_next)
+            self._prepared_s0 = s_next
+        return f, time.perf_counter() - start

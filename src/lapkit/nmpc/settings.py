@@ -67,6 +67,9 @@ class SolverConfig:
     #: IPOPT on :attr:`NmpcProblem.compact` (ζ_k = x_{k+1}, u_{k−1} and X_0 substituted
     #: out: the same problem, a third fewer variables and rows)
     compact: bool = False
+    #: RTI: the preparation phase (stage Newton, linearisation) runs after each call at the
+    #: predicted next state, so that a call only solves the QP (Nmpc.solve_from)
+    split: bool = False
     ipopt_options: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -104,6 +107,10 @@ PRESETS: dict[str, SolverConfig] = {
     # compiled (lapkit.nmpc.rti): iterated to convergence, or one step per call (RTI)
     "sqp-gn-hpipm": SolverConfig(name="sqp-gn-hpipm", method="sqp", max_iter=50, tol=1e-6,
                                  compiled=True),
-    "rti-hpipm": SolverConfig(name="rti-hpipm", method="rti", max_iter=50, compiled=True),
+    "rti-hpipm": SolverConfig(name="rti-hpipm", method="rti", max_iter=50, compiled=True,
+                              split=True),
+    # the same step, linearised inside the call once the new state is known
+    "rti-hpipm-nosplit": SolverConfig(name="rti-hpipm-nosplit", method="rti", max_iter=50,
+                                      compiled=True),
     "tight": SolverConfig(name="tight", max_iter=500, tol=1e-9),
 }
