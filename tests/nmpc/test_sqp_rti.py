@@ -182,3 +182,25 @@ def test_split_rti_closed_loop_answers_from_the_feedback_phase(setup):
     t_split = rec_split.t_s[-1] * distance / (rec_split.s_m[-1] - s0)
     t_plain = rec_plain.t_s[-1] * distance / (rec_plain.s_m[-1] - s0)
     assert t_split == pytest.approx(t_plain, rel=2e-3)
+
+
+def test_a_non_finite_linearisation_is_a_failed_solve_not_an_exception(setup):
+    """A stage derivative that overflows (here: made NaN) ends the call with a status; the
+    controller keeps its plan and counts the failure."""
+    track, vehicle, reference = setup
+    ctl = Nmpc(vehicle, track, reference, config=SQP)
+    s0 = 1000.0
+    assert ctl.solve_from(reference.states_at([s0])[0], s0, *MU).success
+    plan_before = ctl.plan_x.copy()
+    regular, terminal = ctl.backend._lin
+
+    def poisoned(*args):
+        out = list(regular(*args))
+        out[6] = out[6] * np.nan  # the Hessian blocks
+        return tuple(out)
+
+    ctl.backend._lin = (poisoned, terminal)
+    result = ctl.solve_from(reference.states_at([s0 + 2.0])[0], s0 + 2.0, *MU)
+    assert not result.success and result.status == "NaN_Detected"
+    assert ctl.failures == 1
+    np.testing.assert_array_equal(result.states, plan_before)

@@ -407,7 +407,8 @@ class RealTimeIteration:
         return np.concatenate(parts)
 
     def _linearise(self, z, xi, ze, mi1, mi2, lam, stage_p):
-        """QP data at ``z``: gradient, constraint Jacobian ``A``, ``G``, cost, Hessian."""
+        """QP data at ``z``: gradient, constraint Jacobian ``A``, ``G``, cost, Hessian
+        (``None`` where any of them is not finite)."""
         n = self.problem.layout.n
         pg, pk, pst, pn, hs = stage_p["stage"]
         vr, vt = self._stage_vars(z)
@@ -432,6 +433,9 @@ class RealTimeIteration:
         f = float(np.sum(Jr.full()) + float(Jt))
         grad = np.concatenate([gr.full().T.ravel(), gt.full().ravel(), np.zeros(NXQ)])
         Hr, Ht = Hr.full(), Ht.full()
+        if not (np.all(np.isfinite(Hr)) and np.all(np.isfinite(Ht)) and np.isfinite(f)
+                and np.all(np.isfinite(grad)) and np.all(np.isfinite(G))):
+            return None  # a derivative overflowed at this point: the caller reports it
         if self.hessian_mode == "gauss-newton":
             Br, Bt = Hr.reshape(br, m, br).transpose(1, 0, 2), Ht
         else:
@@ -657,12 +661,15 @@ class RealTimeIteration:
         t0 = time.perf_counter()
         self._prepared = None
         start = self._start(np.array(w0, dtype=float), P)
+        lin = None
         if not isinstance(start, str):
             z, xi, ze, mi1, mi2, stage_p, _, _ = start
             lam = self._lam if self._lam is not None else np.zeros(len(self.lbg))
             t1 = time.perf_counter()
-            grad, A, G, f, H = self._linearise(z, xi, ze, mi1, mi2, lam, stage_p)
+            lin = self._linearise(z, xi, ze, mi1, mi2, lam, stage_p)
             self.profile.linearise_s += time.perf_counter() - t1
+        if lin is not None:
+            grad, A, G, f, H = lin
             self._prepared = {"w": np.array(w0, dtype=float), "z": z, "xi": xi, "ze": ze,
                               "grad": np.asarray(grad).ravel(), "A": A,
                               "G": np.asarray(G).ravel(), "f": float(f), "H": H}
@@ -723,13 +730,17 @@ class RealTimeIteration:
             return w, np.nan, start, 0
         z, xi, ze, mi1, mi2, stage_p, lbd, ubd = start
         x0_scaled = self._x0_scaled(P)
-        status, iterations, nu = "Maximum_Iterations_Exceeded", 0, 0.0
+        status, iterations, nu, f = "Maximum_Iterations_Exceeded", 0, 0.0, np.nan
         lam = self._lam if self._lam is not None else np.zeros(len(self.lbg))
         for iterations in range(1, max_iter + 1):  # noqa: B007 - reported below
             t0 = time.perf_counter()
-            grad, A, G, f, H = self._linearise(z, xi, ze, mi1, mi2, lam, stage_p)
+            lin = self._linearise(z, xi, ze, mi1, mi2, lam, stage_p)
             self.profile.linearise_s += time.perf_counter() - t0
             self.profile.iterations += 1
+            if lin is None:
+                status = "NaN_Detected"
+                break
+            grad, A, G, f, H = lin
             G = np.asarray(G).ravel()
             f = float(f)
             qp = self._qp(H, grad, A, self.lbg - G, self.ubg - G, lbd - z, ubd - z, fast=rti)
