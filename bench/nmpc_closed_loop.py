@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-DEFAULT_CONFIGS = ("sqp-gn-hpipm", "rti-hpipm")
+DEFAULT_CONFIGS = ("sqp-gn-hpipm", "rti-hpipm", "rti-hpipm-nosplit")
 RTI_TARGET_RATIO = 1.005  # issue #4: within 0.5 % of the converged controller's lap time
 
 
@@ -57,6 +57,8 @@ def run_config(name, track, vehicle, reference, s_start, distance_m):
     margin = ctl.margin_m
     outside_bounds = np.mean((e > wl - margin + 0.05) | (e < -(wr - margin) - 0.05))
     t = np.array([r.solve_time_s for r in record.results]) * 1e3
+    # split RTI: solve_time_s is the feedback phase; the preparation runs after the call
+    total = t + np.array([r.preparation_time_s for r in record.results]) * 1e3
     iters = np.array([r.iterations for r in record.results])
     finished = s[-1] - s_start >= distance_m
     row = {"config": name, "finished": bool(finished),
@@ -66,6 +68,7 @@ def run_config(name, track, vehicle, reference, s_start, distance_m):
            "solves": len(t), "failures": int(ctl.failures),
            "median_ms": float(np.median(t)), "p90_ms": float(np.percentile(t, 90)),
            "p99_ms": float(np.percentile(t, 99)), "max_ms": float(np.max(t)),
+           "median_with_preparation_ms": float(np.median(total)),
            "median_iterations": float(np.median(iters)),
            "fraction_outside_track": float(outside_track),
            "fraction_outside_bounds": float(outside_bounds), "wall_time_s": wall}
@@ -103,16 +106,17 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
-    header = (f"{'config':<14} {'time':>8} {'ratio':>7} {'median':>8} {'p90':>8} {'p99':>8} "
-              f"{'max':>8} {'iter':>5} {'fail':>5} {'off trk':>8} {'off bnd':>8}")
+    header = (f"{'config':<18} {'time':>8} {'ratio':>7} {'median':>8} {'p90':>8} {'p99':>8} "
+              f"{'max':>8} {'+prep':>8} {'iter':>5} {'fail':>5} {'off trk':>8} {'off bnd':>8}")
     print(header)
     print("-" * len(header))
     for r in rows:
         ratio = "—" if r["ratio_to_converged"] is None else f"{r['ratio_to_converged']:.4f}"
         lap = f"{r['lap_time_s']:.3f}s" + ("" if r["finished"] else "*")
-        print(f"{r['config']:<14} {lap:>8} {ratio:>7} {r['median_ms']:>6.1f}ms "
+        print(f"{r['config']:<18} {lap:>8} {ratio:>7} {r['median_ms']:>6.1f}ms "
               f"{r['p90_ms']:>6.1f}ms {r['p99_ms']:>6.1f}ms {r['max_ms']:>6.1f}ms "
-              f"{r['median_iterations']:>5.0f} {r['failures']:>5d} "
+              f"{r['median_with_preparation_ms']:>6.1f}ms {r['median_iterations']:>5.0f} "
+              f"{r['failures']:>5d} "
               f"{100 * r['fraction_outside_track']:>7.2f}% "
               f"{100 * r['fraction_outside_bounds']:>7.2f}%")
     for r in rows:
@@ -123,11 +127,13 @@ def main(argv=None) -> int:
             print(f"{r['config']}: per call " + ", ".join(f"{k} {v:.1f} ms" for k, v in
                                                         per.items())
                   + f"; {prof['iterations'] / prof['calls']:.2f} SQP iterations, "
-                  f"{prof['backtracks']} backtracks, {prof['full_solves']} full solves")
+                  f"{prof['backtracks']} backtracks, {prof['full_solves']} full solves, "
+                  f"{prof['feedbacks']} of {r['solves']} calls answered by the feedback phase")
     print(f"\n{distance:.0f} m from s = {s_start:.0f} m (reference "
           f"{rows[0]['reference_time_s']:.3f} s); ratio against {configs[0]}; "
           f"* = stopped early; off trk = samples off the asphalt, off bnd = > 5 cm beyond the "
-          f"NMPC's soft bounds")
+          f"NMPC's soft bounds; median etc. = the call (split RTI: its feedback phase), +prep = "
+          f"median of the call plus the preparation run after it")
     return 0
 
 

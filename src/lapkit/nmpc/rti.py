@@ -66,6 +66,11 @@ CONSTRAINT_TOL = 1e-7
 #: RTI: a step larger than this (scaled, ∞-norm) or a damped one is followed by more
 #: iterations in the same call (up to ``max_iter``)
 RTI_STEP = 0.5
+#: split RTI: the largest feedback step (scaled, ∞-norm) taken as it is; a larger one gets a
+#: fresh linearisation and the line search. Full lap, model plant (session 3): 0.5 → lap
+#: 91.51 s, p90 15.6 ms; 2.0 → 91.62 s (converged SQP 91.55 s), 93 % of the calls answered by
+#: the feedback, p90 6.5 ms; no limit → 91.90 s and 4 failures instead of 1
+FEEDBACK_STEP = 2.0
 #: "exact" (reduced Hessian of the Lagrangian, blocks eigenvalue-clipped) or "gauss-newton"
 HESSIAN_MODE = "exact"
 
@@ -93,7 +98,9 @@ class Profile:
     def as_dict(self) -> dict:
         parts = self.newton_s + self.linearise_s + self.qp_s + self.merit_s
         return {"newton_s": self.newton_s, "linearise_s": self.linearise_s, "qp_s": self.qp_s,
-                "merit_s": self.merit_s, "other_s": self.total_s - parts,
+                # the preparation phase runs outside the timed calls (its Newton and
+                # linearisation are in newton_s and linearise_s)
+                "merit_s": self.merit_s, "other_s": self.total_s + self.prepare_s - parts,
                 "total_s": self.total_s, "calls": self.calls, "iterations": self.iterations,
                 "qp_calls": self.qp_calls, "qp_retries": self.qp_retries,
                 "backtracks": self.backtracks, "full_solves": self.full_solves,
@@ -697,7 +704,7 @@ class RealTimeIteration:
         if qp is None:
             return None
         dz, lam_qp, _ = qp
-        if float(np.max(np.abs(dz[:self.offsets[n]]))) >= RTI_STEP:
+        if float(np.max(np.abs(dz[:self.offsets[n]]))) >= FEEDBACK_STEP:
             return None
         z = z + dz
         z[:NXQ] = x0_scaled
@@ -714,13 +721,17 @@ class RealTimeIteration:
         return w, f, None, None, "Solve_Succeeded", 1, elapsed
 
     def objective_at(self, w, P) -> float:
-        """The NLP's objective at ``w`` (scaled) with its stage states re-solved."""
+        """The NLP's objective at ``w`` (scaled) with its stage states re-solved (its time
+        counts as preparation: the split RTI calls it after the feedback)."""
+        t0 = time.perf_counter()
         start = self._start(np.array(w, dtype=float), P)
-        if isinstance(start, str):
-            return float("nan")
-        z, xi, ze, _, _, stage_p, _, _ = start
-        z[:] = np.asarray(w, dtype=float)[self.idx_w]  # _start moved X_N; keep w's
-        return self._evaluate(z, xi, ze, stage_p)[0]
+        f = float("nan")
+        if not isinstance(start, str):
+            z, xi, ze, _, _, stage_p, _, _ = start
+            z[:] = np.asarray(w, dtype=float)[self.idx_w]  # _start moved X_N; keep w's
+            f = self._evaluate(z, xi, ze, stage_p)[0]
+        self.profile.prepare_s += time.perf_counter() - t0
+        return f
 
     def _sqp(self, w, P, max_iter, rti=False):
         lay = self.problem.layout
