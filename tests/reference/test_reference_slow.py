@@ -31,3 +31,18 @@ def test_converges_on_flat_and_3d_tracks_near_the_point_mass_limit(name):
     assert 0.99 < out.lap_time_s / pm.lap_time_s < 1.06
     if name == "mount_panorama":
         assert np.ptp(out.params[:, 3]) > 0.2  # the grade really varies along this lap
+
+
+def test_narrower_usable_width_still_converges_near_the_point_mass_limit():
+    """At 0.3 m clearance and ds 6 m IPOPT once stopped with Infeasible_Problem_Detected
+    (s = 2086 m) after its adaptive barrier had jumped to mu = 25; with mu capped at its start
+    the solve converges. The bound comes from the independent point-mass lap at the same
+    clearance, not from the solver."""
+    track, vehicle = load_track("thunderhill_west"), load_preset("lc500")
+    settings = ReferenceSettings(ds_m=6.0, edge_clearance_m=0.3)
+    out = solve_min_time(track, vehicle, settings)
+    assert out.success
+    mu = 0.5 * (vehicle.tyres.mu_front + vehicle.tyres.mu_rear)
+    pm = solve_point_mass_lap(track, vehicle, mu_limit=settings.mu_limit, mu=mu, ds_m=6.0,
+                              edge_clearance_m=0.3)
+    assert 0.99 < out.lap_time_s / pm.lap_time_s < 1.06

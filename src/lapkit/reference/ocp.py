@@ -34,6 +34,8 @@ from lapkit.vehicle import PowertrainModel, VehicleParams
 STATE_SCALE = np.array([1.0, 30.0, 0.1, 100.0, 5.0, 0.2, 3000.0, 0.2, 3000.0, 3000.0, 3000.0])
 INPUT_SCALE = np.array([0.5, 20000.0, 40000.0, 40000.0])
 TRACK_FIELDS = ("curvature_1pm", "grade_rad", "bank_rad", "dgrade_1pm")
+#: IPOPT's default initial barrier parameter, also the cap of the adaptive barrier (``_solve``).
+IPOPT_MU_INIT = 0.1
 
 
 class ReferenceSolveError(LapkitError):
@@ -397,6 +399,16 @@ def _solve(track, vehicle: VehicleParams, settings: ReferenceSettings, *,
     w0 = np.concatenate([(x_guess / STATE_SCALE).ravel(), (xi_guess / STATE_SCALE).ravel(),
                          (u_guess / INPUT_SCALE).ravel()])
 
+    # The adaptive barrier may not rise above where it starts (mu_max = mu_init). Left free
+    # (IPOPT's mu_max is 1e5), its oracle pushed mu up by orders of magnitude early on and the
+    # iterate drifted far into the interior (slow laps), then took ~50 iterations to come
+    # back. Thunderhill West, 0.4 m clearance: in the warm-started 3 m solve mu went from 1e-6
+    # to 8e-3 at iteration 6, the objective to 118 s (73 iterations; 20 with the cap); from
+    # the point-mass guess at 6 m to mu = 13 (120 iterations; 63 with the cap). At 0.3 m it
+    # reached mu = 25 and led into a rear wheel spin at s = 2086 m, past the Fiala saturation
+    # slip where the friction row is flat in the slip: the restoration phase stopped there
+    # (Infeasible_Problem_Detected; converges in 89 with the cap). docs/reference.md.
+    mu_init = settings.ipopt_options.get("mu_init", IPOPT_MU_INIT)
     opts = {
         "expand": False,
         "print_time": False,
@@ -407,6 +419,8 @@ def _solve(track, vehicle: VehicleParams, settings: ReferenceSettings, *,
             "acceptable_tol": 1e-4,
             "acceptable_iter": 10,
             "mu_strategy": "adaptive",
+            "mu_init": mu_init,
+            "mu_max": mu_init,
             "linear_solver": "mumps",
             "sb": "yes",
             **settings.ipopt_options,
