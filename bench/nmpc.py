@@ -19,9 +19,10 @@
    same optimum, faster) of every state gives the objective the others are compared with:
    ``gap = (J − J_tight) / |J_tight|`` over the converged solves.
 
-Times are wall-clock times of the solver call (``PlanResult.solve_time_s``); the ``cpu``
-column is the process CPU time of the whole ``solve_from`` call (warm start and parameter
-filling included), less sensitive to other jobs on the machine. BLAS and OpenMP run single-
+Times are wall-clock times of the solver call (``PlanResult.solve_time_s``; for the split
+RTI, ``rti-hpipm``, its feedback phase); the ``cpu`` column is the process CPU time of the
+whole ``solve_from`` call (warm start, parameter filling and the split RTI's preparation for
+the next call included), less sensitive to other jobs on the machine. BLAS and OpenMP run single-
 threaded (``OPENBLAS_NUM_THREADS=1``, ``OMP_NUM_THREADS=1`` unless set).
 
 Ratios are against the first row, the paper's configuration (IPOPT + MUMPS, no compilation,
@@ -48,8 +49,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
 import numpy as np  # noqa: E402
 
 DEFAULT_CONFIGS = ("paper", "ipopt-warm", "ipopt-warm-c", "ipopt-adaptive-c", "ipopt-compact-c",
-                   "fatrop",
-                   "fatrop-c", "sqp-gn-hpipm", "rti-hpipm", "rti-hpipm-nosplit")
+                   "fatrop", "fatrop-c", "sqp-gn-hpipm", "rti-hpipm", "rti-hpipm-nosplit")
 QUICK_M = 300.0
 S_START_M = 50.0
 
@@ -113,7 +113,7 @@ def build(name, track, vehicle, reference, mu, sequence):
 
 def run(controllers: dict, mu, sequence, interleaved: bool = True) -> dict:
     raw = {name: {"times": [], "cpu": [], "iterations": [], "statuses": [], "objectives": [],
-                  "functions": {}} for name in controllers}
+                  "preparation": [], "functions": {}} for name in controllers}
 
     def one(name, x0, s0):
         ctl = controllers[name]
@@ -122,6 +122,7 @@ def run(controllers: dict, mu, sequence, interleaved: bool = True) -> dict:
         cpu = time.process_time() - cpu
         out = raw[name]
         out["times"].append(r.solve_time_s)
+        out["preparation"].append(r.preparation_time_s)  # split RTI: after the call
         out["cpu"].append(cpu)
         out["iterations"].append(r.iterations)
         out["statuses"].append(r.status)
@@ -148,7 +149,7 @@ def run(controllers: dict, mu, sequence, interleaved: bool = True) -> dict:
                 one(name, x0, s0)
             print(f"  {name} done", file=sys.stderr)
     for name, out in raw.items():
-        for key in ("times", "cpu", "iterations", "objectives"):
+        for key in ("times", "cpu", "iterations", "objectives", "preparation"):
             out[key] = np.asarray(out[key], dtype=float)
         out["failures"] = controllers[name].failures
     return raw
@@ -167,6 +168,8 @@ def summarise(name, raw, tight, base, info):
         "median_ms": float(np.median(t)), "p90_ms": float(np.percentile(t, 90)),
         "p99_ms": float(np.percentile(t, 99)), "max_ms": float(np.max(t)),
         "mean_ms": float(np.mean(t)), "std_ms": float(np.std(t)),
+        # split RTI: the call is the feedback phase; this adds the preparation run after it
+        "median_with_preparation_ms": float(np.median(t + raw["preparation"] * 1e3)),
         "cpu_median_ms": float(np.median(raw["cpu"]) * 1e3),
         "median_iterations": float(np.median(raw["iterations"])),
         "failures": int(raw["failures"]), "solves": len(t),

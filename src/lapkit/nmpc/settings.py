@@ -79,8 +79,11 @@ class SolverConfig:
 _WARM_IPOPT = {"warm_start_init_point": "yes", "mu_init": 1e-3,
                "warm_start_bound_push": 1e-6, "warm_start_mult_bound_push": 1e-6,
                "mu_strategy": "monotone"}
+#: mu_max = μ₀: the adaptive oracle may not push μ above where the warm start puts it (the
+#: cap that halved the reference solve, docs/reference.md). Full lap, ipopt-compact-c: the
+#: same median, p99 −21 % and 0 instead of 5 failed solves (docs/nmpc.md)
 _ADAPTIVE_IPOPT = {**_WARM_IPOPT, "mu_strategy": "adaptive", "mumps_scaling": 0,
-                   "mumps_permuting_scaling": 0}
+                   "mumps_permuting_scaling": 0, "mu_max": _WARM_IPOPT["mu_init"]}
 
 #: The solver configurations compared by bench/nmpc.py, the paper's first.
 PRESETS: dict[str, SolverConfig] = {
