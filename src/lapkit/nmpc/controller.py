@@ -160,6 +160,7 @@ class Nmpc:
         self.last_parameters: np.ndarray | None = None
         self._last_s0: float | None = None  #: s0 of the previous call
         self._prepared_s0: float | None = None  #: split RTI: s0 the backend is prepared for
+        self._prepared_p: np.ndarray | None = None  #: and the parameters it is prepared with
 
     # -- the plan as a function of s -----------------------------------------------------------
     # A new plan starts at the lookahead point, ~50 ms ahead of the car; until the car gets
@@ -305,8 +306,12 @@ class Nmpc:
             # the measured state (the plan's nodes stay the prepared ones, ≤ 0.25 m off)
             out = self.backend.feedback(P)
             if out is not None:
+                # the plan is the prepared problem's: its nodes, track and μ̂ (one call old),
+                # with the measured initial state and previous input
                 s0 = self._prepared_s0
-        self._prepared_s0 = None
+                P = np.concatenate([P[:NX + NU], self._prepared_p[NX + NU:]])
+                self.last_parameters = P
+        self._prepared_s0 = self._prepared_p = None
         if out is None:
             w0 = self.warm_start(s0, x0, u_prev)
             lam_x, lam_g = self._lam if self._lam is not None else (None, None)
@@ -361,5 +366,5 @@ class Nmpc:
                                      mu_front=mu_front, mu_rear=mu_rear, track=self.track,
                                      reference=self.reference, margin_m=self.margin_m)
             self.backend.prepare(self.warm_start(s_next, x_next, u_next), P_next)
-            self._prepared_s0 = s_next
+            self._prepared_s0, self._prepared_p = s_next, P_next
         return f, time.perf_counter() - start
