@@ -67,8 +67,7 @@ class _InteriorPointBackend:
             raise LapkitError(f"solver configuration {config.name!r}: 'compact' is for "
                               "IPOPT only (fatrop needs the stage-wise form)")
         self.compact = problem.compact if config.compact else None
-        nlp = problem.nlp if self.compact is None else {**self.compact.nlp,
-                                                        **_bounds(self.compact)}
+        nlp = problem.nlp if self.compact is None else self.compact.nlp
         opts = self.options(problem, config)
         problem_dict = {k: nlp[k] for k in ("x", "p", "f", "g")}
         solver = ca.nlpsol("lapkit_nmpc", config.method, problem_dict, opts)
@@ -125,10 +124,6 @@ class _InteriorPointBackend:
         return (w, float(sol["f"]),
                 np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel(),
                 status, int(stats.get("iter_count", -1)), elapsed)
-
-
-def _bounds(compact) -> dict:
-    return {"lbw": compact.lbw, "ubw": compact.ubw, "lbg": compact.lbg, "ubg": compact.ubg}
 
 
 class Nmpc:
@@ -339,8 +334,8 @@ class Nmpc:
             self._lam = None
         prep_s = 0.0
         if split and ok:
-            f, prep_s = self._prepare_next(w / self.problem.scale, P, s_measured, f,
-                                           mu_front, mu_rear)
+            f, prep_s = self._prepare_next(w / self.problem.scale, P, s_measured, mu_front,
+                                           mu_rear)
         self._last_s0 = s_measured
         if self.plan_x is None:
             plan_s, plan_x = s_nodes, self.reference.states_at(s_nodes)
@@ -350,7 +345,7 @@ class Nmpc:
         return PlanResult(status, ok, iters, elapsed, f if ok else math.nan, s0, plan_s,
                           plan_x, plan_u, prep_s)
 
-    def _prepare_next(self, w_scaled, P, s0, f, mu_front, mu_rear) -> tuple[float, float]:
+    def _prepare_next(self, w_scaled, P, s0, mu_front, mu_rear) -> tuple[float, float]:
         """Split RTI, after a successful call: the NLP's objective of the new plan, and the
         preparation phase for the next call at this call's ``s0`` (as given, not the
         prepared one) advanced by the last advance, from the new plan. Returns

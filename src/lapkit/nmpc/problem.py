@@ -123,13 +123,9 @@ class Layout:
 class CompactNlp:
     """:attr:`NmpcProblem.compact`: the NLP on ``w_c`` and the maps to and from ``w``."""
 
-    nlp: dict  #: {"x", "p", "f", "g"} in ``w_c`` (scaled)
+    nlp: dict  #: {"x", "p", "f", "g", "lbw", "ubw", "lbg", "ubg"} in ``w_c`` (scaled)
     keep: np.ndarray  #: w_c = w[keep]
     source: np.ndarray  #: w = [w_c, X_0 / scale][source]
-    lbw: np.ndarray
-    ubw: np.ndarray
-    lbg: np.ndarray
-    ubg: np.ndarray
     x0_scale: np.ndarray
 
     def expand(self, w_c: np.ndarray, P: np.ndarray) -> np.ndarray:
@@ -321,9 +317,10 @@ class NmpcProblem:
         w_full = ca.vertcat(w_c, x0_scaled)[source.tolist()]
         rows = np.setdiff1d(np.arange(nlp["g"].shape[0]), nlp["identity_rows"])
         f, g = ca.substitute([nlp["f"], nlp["g"][rows.tolist()]], [nlp["x"]], [w_full])
-        return CompactNlp(nlp={"x": w_c, "p": P, "f": f, "g": g}, keep=keep, source=source,
-                          lbw=nlp["lbw"][keep], ubw=nlp["ubw"][keep], lbg=nlp["lbg"][rows],
-                          ubg=nlp["ubg"][rows], x0_scale=self.scale[lay.X(0)])
+        return CompactNlp(nlp={"x": w_c, "p": P, "f": f, "g": g, "lbw": nlp["lbw"][keep],
+                               "ubw": nlp["ubw"][keep], "lbg": nlp["lbg"][rows],
+                               "ubg": nlp["ubg"][rows]},
+                          keep=keep, source=source, x0_scale=self.scale[lay.X(0)])
 
     @cached_property
     def scale(self) -> np.ndarray:
