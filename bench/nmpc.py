@@ -49,7 +49,8 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
 import numpy as np  # noqa: E402
 
 DEFAULT_CONFIGS = ("paper", "ipopt-warm", "ipopt-warm-c", "ipopt-adaptive-c", "ipopt-compact-c",
-                   "fatrop", "fatrop-c", "sqp-gn-hpipm", "rti-hpipm", "rti-hpipm-nosplit")
+                   "ipopt-consistent-c", "fatrop", "fatrop-c", "sqp-gn-hpipm", "rti-hpipm",
+                   "rti-hpipm-nosplit")
 QUICK_M = 300.0
 S_START_M = 50.0
 
@@ -237,7 +238,7 @@ def main(argv=None) -> int:
             parts = ", ".join(f"{fn[4:]} {f['ms_per_iteration']:.2f}"
                               for fn, f in r["functions"].items()
                               if f["ms_per_iteration"] >= 0.005)
-            print(f"{r['config']:<14} {r['ms_per_iteration']:.2f} ms/iteration, of which "
+            print(f"{r['config']:<18} {r['ms_per_iteration']:.2f} ms/iteration, of which "
                   f"functions {r['functions_ms_per_iteration']:.2f} ({parts})")
     print(f"\n{len(sequence)} solves per configuration over {distance:.0f} m; objective gap to "
           f"the tight IPOPT solve (tol 1e-9; {out['tight_failures']} not converged)")
@@ -249,7 +250,7 @@ def main(argv=None) -> int:
 
 
 def format_table(rows) -> str:
-    header = (f"{'config':<14} {'median':>8} {'p90':>8} {'p99':>8} {'max':>8} {'iter':>5} "
+    header = (f"{'config':<18} {'median':>8} {'p90':>8} {'p99':>8} {'max':>8} {'iter':>5} "
               f"{'fail':>5} {'gap med':>8} {'gap p99':>8} {'×median':>8} {'×p99':>6} {'cpu':>7} "
               f"{'×cpu':>6}")
     lines = [header, "-" * len(header)]
@@ -258,7 +259,7 @@ def format_table(rows) -> str:
             return "—" if v is None else f"{v:.0e}"
 
         lines.append(
-            f"{r['config']:<14} {r['median_ms']:>6.1f}ms {r['p90_ms']:>6.1f}ms "
+            f"{r['config']:<18} {r['median_ms']:>6.1f}ms {r['p90_ms']:>6.1f}ms "
             f"{r['p99_ms']:>6.1f}ms {r['max_ms']:>6.1f}ms {r['median_iterations']:>5.0f} "
             f"{r['failures']:>5d} {gap(r['median_objective_gap']):>8} "
             f"{gap(r['p99_objective_gap']):>8} {r['speedup_median']:>7.2f}x "

@@ -22,6 +22,7 @@ from lapkit.errors import LapkitError
 from lapkit.model import INPUT_NAMES, IX, NU, NX, STATE_NAMES, NumericModel, default_parameters
 from lapkit.nmpc.problem import NmpcProblem, fill_parameters, node_positions
 from lapkit.nmpc.settings import PRESETS, NmpcSettings, SolverConfig
+from lapkit.nmpc.stage_newton import StageNewton, consistent_warm_start
 
 #: States taken from the measurement (the rest come from the current plan), paper III-B-1.
 MEASURED = tuple(IX[k] for k in ("yaw_rate_radps", "speed_mps", "sideslip_rad", "e_m",
@@ -86,6 +87,9 @@ class _InteriorPointBackend:
         self.solver = solver
         self.lbg, self.ubg, self.lbw, self.ubw = nlp["lbg"], nlp["ubg"], nlp["lbw"], nlp["ubw"]
         self.warm_dual = config.warm_start_dual
+        self.problem = problem
+        self.stage_newton = StageNewton(problem, compiled=self.compiled) \
+            if config.consistent_warm_start else None
 
     @staticmethod
     def options(problem: NmpcProblem, config: SolverConfig) -> dict:
@@ -103,13 +107,15 @@ class _InteriorPointBackend:
     def solve(self, w0, P, lam_x0=None, lam_g0=None):
         """Solve from ``w0`` (full layout, scaled); the multipliers are the solver's own
         (compact: of the compact NLP) and only meant to be handed back on the next call."""
+        start = time.perf_counter()
+        if self.stage_newton is not None:
+            w0 = consistent_warm_start(self.problem, self.stage_newton, w0, P)
         if self.compact is not None:
             w0 = w0[self.compact.keep]
         args = {"x0": w0, "p": P, "lbx": self.lbw, "ubx": self.ubw, "lbg": self.lbg,
                 "ubg": self.ubg}
         if self.warm_dual and lam_x0 is not None:
             args["lam_x0"], args["lam_g0"] = lam_x0, lam_g0
-        start = time.perf_counter()
         sol = self.solver(**args)
         elapsed = time.perf_counter() - start
         stats = self.solver.stats()

@@ -39,6 +39,13 @@ import numpy as np
 from lapkit.model import IX, NU, NX
 from lapkit.nmpc.problem import NS, NmpcProblem
 from lapkit.nmpc.settings import SolverConfig
+from lapkit.nmpc.stage_newton import (
+    NEWTON_ACCEPT,
+    NEWTON_MAX_CALLS,
+    NEWTON_TOL,
+    StageNewton,
+    newton_parameters,
+)
 from lapkit.ocp.transcription import GAMMA, sdirk2_residuals
 
 #: previous inputs in the QP's stage state: the steering and drive-torque rates, the only
@@ -47,10 +54,6 @@ from lapkit.ocp.transcription import GAMMA, sdirk2_residuals
 #: Riccati recursion and the stage functions ~25 % cheaper.
 N_PREV = 2
 NXQ = NX + N_PREV  #: the QP's stage state
-NEWTON_ITERATIONS = 3  #: per compiled call; repeated while the residual is too large
-NEWTON_TOL = 1e-10  #: largest SDIRK2 residual (state units / state scale) accepted
-NEWTON_MAX_CALLS = 6
-NEWTON_ACCEPT = 1e-8  #: a point whose SDIRK2 equations cannot be solved this well is rejected
 HESSIAN_EPS = 1e-4  #: Levenberg term on the scaled variables
 HESSIAN_EPS_RETRY = (1e-2, 1.0)  #: larger Levenberg terms for a QP that failed
 X0_BOX = 1e-9
@@ -143,12 +146,12 @@ class RealTimeIteration:
             pos += b
         self.offsets, self.nred = offsets, pos
         self.scale_X = np.concatenate([prob_scale(prob, "x"), prob_scale(prob, "u")[:N_PREV]])
-        self._build_newton()
+        self.stage_newton = StageNewton(prob, compiled=self.config.compiled)
+        self.newton = self.stage_newton.newton
         regular, terminal = self._build_stage(False), self._build_stage(True)
         self.ng = [regular["ng"]] * (n - 1) + [terminal["ng"]]
         lin_r, lin_t = regular["lin"].map(n - 1), terminal["lin"]
         ev_r, ev_t = regular["eval"].map(n - 1), terminal["eval"]
-        newton_map = self.newton.map(n)
         if self.config.compiled:
             from lapkit.codegen import CFLAGS, compiled_function
 
@@ -158,8 +161,7 @@ class RealTimeIteration:
             lin_t = compiled_function(lin_t, "lapkit_rti_stage_terminal", flags=CFLAGS)
             ev_r = compiled_function(ev_r, "lapkit_rti_eval", flags=CFLAGS)
             ev_t = compiled_function(ev_t, "lapkit_rti_eval_terminal", flags=CFLAGS)
-            newton_map = compiled_function(newton_map, "lapkit_rti_newton", flags=CFLAGS)
-        self._lin, self._ev, self.newton_map = (lin_r, lin_t), (ev_r, ev_t), newton_map
+        self._lin, self._ev = (lin_r, lin_t), (ev_r, ev_t)
         # bounds of G (per stage: dynamics, then path) and the sparsity of A and H
         lbg, ubg = [], []
         for k in range(n):
@@ -223,40 +225,6 @@ class RealTimeIteration:
         self._eye = ca.DM.eye(self.nred)
         self._h_last = (HESSIAN_EPS * np.eye(NXQ)).ravel()
         self._build_maps()
-
-    def _build_newton(self) -> None:
-        """Newton iterations (values only) on one stage's SDIRK2 equations; also returns the
-        Newton matrices at the final iterates (inverted numerically) and the scaled
-        residual."""
-        prob = self.problem
-        fs = prob.model.spatial_derivative
-        zz, uu_, pp_ = ca.SX.sym("zz", NX), ca.SX.sym("uu_", NU), ca.SX.sym("pp_", 9)
-        self._jac_fs = ca.Function("rti_jac_f", [zz, uu_, pp_],
-                                   [ca.jacobian(fs(zz, uu_, pp_), zz)])
-        jac_fs = self._jac_fs
-        eye = ca.DM.eye(NX)
-        nx_, nu_ = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
-        nxi, nze = ca.SX.sym("xi", NX), ca.SX.sym("ze", NX)
-        nps, npe, nh = ca.SX.sym("ps", 9), ca.SX.sym("pe", 9), ca.SX.sym("h")
-
-        def split(xi, ze):
-            res = sdirk2_residuals(fs, nx_, xi, ze, nu_, nps, npe, nh)
-            return res[:NX], res[NX:]
-
-        xi_it, ze_it = nxi, nze
-        for _ in range(NEWTON_ITERATIONS):
-            r1, _ = split(xi_it, ze_it)
-            xi_it = xi_it - ca.solve(eye - GAMMA * nh * jac_fs(xi_it, nu_, nps), r1)
-        for _ in range(NEWTON_ITERATIONS):
-            _, r2 = split(xi_it, ze_it)
-            ze_it = ze_it - ca.solve(eye - GAMMA * nh * jac_fs(ze_it, nu_, npe), r2)
-        r1, r2 = split(xi_it, ze_it)
-        sx = ca.DM(prob_scale(prob, "x"))
-        res_inf = ca.norm_inf(ca.vertcat(r1 / sx, r2 / sx))
-        self.newton = ca.Function(
-            "rti_newton", [nx_, nu_, nxi, nze, nps, npe, nh],
-            [xi_it, ze_it, eye - GAMMA * nh * jac_fs(xi_it, nu_, nps),
-             eye - GAMMA * nh * jac_fs(ze_it, nu_, npe), res_inf])
 
     def _build_stage(self, terminal: bool) -> dict:
         """The linearisation of one stage in its own variables ``v_k = [X_k, V_k]``.
@@ -386,17 +354,12 @@ class RealTimeIteration:
         end points) and for the stage functions (global, node, stage, next-node blocks)."""
         from lapkit.nmpc.problem import GLOBAL_P
 
-        prob, lay = self.problem, self.problem.layout
-        n, g0 = lay.n, NX + NU
-        glob = [P[g0], P[g0 + 1]], [P[g0 + 2], P[g0 + 3]]
-        ps, pe = np.empty((9, n)), np.empty((9, n))
+        lay = self.problem.layout
+        n = lay.n
+        ps, pe, hs = newton_parameters(self.problem, P)
         pk = np.column_stack([P[lay.node_p(k)] for k in range(n)])
         pn = np.column_stack([P[lay.node_p(k + 1)] for k in range(n)])
         pst = np.column_stack([P[lay.stage_p(k)] for k in range(n)])
-        for k in range(n):
-            ps[:, k] = [*glob[0], *pst[0:4, k], pst[4, k], *glob[1]]
-            pe[:, k] = [*glob[0], *pn[0:4, k], pn[4, k], *glob[1]]
-        hs = np.asarray(prob.steps, dtype=float)[None, :]
         pg = np.tile(P[:GLOBAL_P][:, None], (1, n))
         return {"newton": (ps, pe, hs), "stage": (pg, pk, pst, pn, hs)}
 
@@ -473,20 +436,7 @@ class RealTimeIteration:
         n = lay.n
         xs = (z[self._x_idx] * np.tile(self.scale_X[:NX], n)).reshape(n, NX).T
         us = (z[self._u_idx] * np.tile(prob_scale(self.problem, "u"), n)).reshape(n, NU).T
-        ps, pe, hs = stage_p
-        res = np.full(n, np.inf)
-        for attempt in range(NEWTON_MAX_CALLS):
-            if attempt == 2:
-                # not converged from the previous values: restart those stages from x_k (the
-                # natural guess of an implicit step)
-                bad = ~(res < NEWTON_TOL)
-                xi, ze = xi.copy(), ze.copy()
-                xi[:, bad], ze[:, bad] = xs[:, bad], xs[:, bad]
-            xi, ze, m1, m2, res = self.newton_map(xs, us, xi, ze, ps, pe, hs)
-            xi, ze = np.asarray(xi), np.asarray(ze)
-            res = np.asarray(res).ravel()
-            if np.all(res < NEWTON_TOL):
-                break
+        xi, ze, m1, m2, res = self.stage_newton.solve(xs, us, xi, ze, *stage_p)
         self.last_newton_residuals = res
         res = float(np.max(res)) if np.all(np.isfinite(res)) else np.inf
         m1 = np.asarray(m1).reshape(NX, n, NX).transpose(1, 0, 2)

@@ -67,6 +67,10 @@ class SolverConfig:
     #: IPOPT on :attr:`NmpcProblem.compact` (ζ_k = x_{k+1}, u_{k−1} and X_0 substituted
     #: out: the same problem, a third fewer variables and rows)
     compact: bool = False
+    #: interior point: the shifted warm start's SDIRK2 stage states solved for its nodes and
+    #: inputs and its end node integrated (lapkit.nmpc.stage_newton.consistent_warm_start),
+    #: inside the timed call
+    consistent_warm_start: bool = False
     #: RTI: the preparation phase (stage Newton, linearisation) runs after each call at the
     #: predicted next state, so that a call only solves the QP (Nmpc.solve_from)
     split: bool = False
@@ -101,6 +105,14 @@ PRESETS: dict[str, SolverConfig] = {
     "ipopt-compact-c": SolverConfig(name="ipopt-compact-c", warm_start_dual=True,
                                     compiled=True, compact=True,
                                     ipopt_options=_ADAPTIVE_IPOPT),
+    # + the shifted warm start made consistent (stage states solved, end node integrated)
+    # and MUMPS ordering by QAMD (full lap: the iterations −16 %, the median −7 % and
+    # −13 % with QAMD, docs/nmpc.md)
+    "ipopt-consistent-c": SolverConfig(name="ipopt-consistent-c", warm_start_dual=True,
+                                       compiled=True, compact=True,
+                                       consistent_warm_start=True,
+                                       ipopt_options={**_ADAPTIVE_IPOPT,
+                                                      "mumps_pivot_order": 6}),
     "fatrop": SolverConfig(name="fatrop", method="fatrop", ipopt_options={"mu_init": 1e-2}),
     # compiled, and μ₀ = 1e-3 (fatrop's μ is monotone and it takes the primal warm start
     # only; 1e-4 and 1e-5 save 2-5 iterations but fail more often in the T2-T3 section)
