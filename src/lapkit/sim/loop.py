@@ -245,6 +245,19 @@ def model_state(xp: np.ndarray) -> np.ndarray:
     return x
 
 
+def record_sample(samples: dict[str, list], t: float, cmd: dict, xp: np.ndarray,
+                  p: np.ndarray, **extra: float) -> None:
+    """Append one logged sample to ``samples`` (column → values): the time, gear and
+    engine command of ``cmd``, then ``extra`` columns, then the plant state ``xp`` and its
+    inputs ``p`` by their ``PX``/``PP`` names."""
+    row = {"t_s": t, "gear": cmd["gear"], "engine_torque_cmd_nm": cmd["engine_torque_cmd_nm"],
+           "engine_speed_radps": cmd["engine_speed_radps"], **extra}
+    row.update({name: float(xp[i]) for name, i in PX.items()})
+    row.update({name: float(p[i]) for name, i in PP.items()})
+    for key, value in row.items():
+        samples.setdefault(key, []).append(value)
+
+
 def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None = None, *,
                          friction: FrictionProfile | None = None,
                          plant_settings: PlantSettings | None = None,
@@ -394,17 +407,9 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
                 cmd["brake_torque_rear_cmd_nm"])
         # -- record (100 Hz) ------------------------------------------------------------------
         if tick % rates.log == 0:
-            row = {"t_s": t, "gear": cmd["gear"],
-                   "engine_torque_cmd_nm": cmd["engine_torque_cmd_nm"],
-                   "engine_speed_radps": cmd["engine_speed_radps"],
-                   "mu_front_est": ukf.mu_front, "mu_rear_est": ukf.mu_rear,
-                   "mu_front_ctl": mu_ctl[0], "mu_rear_ctl": mu_ctl[1]}
-            for name, i in PX.items():
-                row[name] = float(xp[i])
-            for name, i in PP.items():
-                row[name] = float(p[i])
-            for k_, v_ in row.items():
-                samples.setdefault(k_, []).append(v_)
+            record_sample(samples, t, cmd, xp, p, mu_front_est=ukf.mu_front,
+                          mu_rear_est=ukf.mu_rear, mu_front_ctl=mu_ctl[0],
+                          mu_rear_ctl=mu_ctl[1])
             if progress is not None and tick % (rates.log * 50) == 0:
                 st_times = solves["solve_time_s"]
                 progress({"t_s": t, "s_m": s - st.s0_m, "end_s_m": end_s - st.s0_m,

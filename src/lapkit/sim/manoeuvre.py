@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lapkit.sim.friction import FrictionProfile, constant
-from lapkit.sim.loop import LowLevel, SimResult, SimSettings
+from lapkit.sim.loop import LowLevel, SimResult, SimSettings, record_sample
 from lapkit.sim.plant import NPP, PP, PX, CompiledStep, Plant, PlantSettings
 
 MANOEUVRES = ("steps", "ramp-steer")
@@ -113,15 +113,7 @@ def simulate_manoeuvre(vehicle, settings: ManoeuvreSettings | None = None, *,
                 cmd["drive_torque_cmd_nm"], cmd["brake_torque_front_cmd_nm"],
                 cmd["brake_torque_rear_cmd_nm"])
         if tick % 5 == 0:
-            row = {"t_s": t, "gear": cmd["gear"],
-                   "engine_torque_cmd_nm": cmd["engine_torque_cmd_nm"],
-                   "engine_speed_radps": cmd["engine_speed_radps"]}
-            for name, i in PX.items():
-                row[name] = float(xp[i])
-            for name, i in PP.items():
-                row[name] = float(p[i])
-            for k_, v_ in row.items():
-                samples.setdefault(k_, []).append(v_)
+            record_sample(samples, t, cmd, xp, p)
             phase_names.append(mode)
             if progress is not None and tick % 250 == 0:
                 progress({"t_s": t, "end_t_s": total, "speed_mps": V, "phase": mode})
