@@ -14,7 +14,7 @@ from lapkit.model import NumericModel, default_parameters
 from lapkit.nmpc import Nmpc, SolverConfig
 from lapkit.nmpc.closed_loop import run_closed_loop
 from lapkit.nmpc.problem import fill_parameters, node_positions
-from lapkit.nmpc.stage_newton import StageNewton, consistent_warm_start
+from lapkit.nmpc.stage_newton import StageNewton
 from lapkit.ocp.transcription import GAMMA
 
 MU = (1.004, 1.03)
@@ -68,7 +68,7 @@ def test_stage_states_and_end_node_match_an_independent_sdirk2_solve(setup):
     ctl = Nmpc(vehicle, track, reference, config="paper")
     s1, w0, P = _shifted_warm_start(ctl, track, reference, 900.0, 2.2)
     prob, lay = ctl.problem, ctl.problem.layout
-    w = consistent_warm_start(prob, StageNewton(prob), w0, P)
+    w = StageNewton(prob).consistent_warm_start(w0, P)
     scale, numeric = prob.scale, NumericModel(vehicle)
     nodes = node_positions(s1, prob.steps)
     sx = scale[lay.x(0)]

@@ -22,7 +22,7 @@ from lapkit.errors import LapkitError
 from lapkit.model import INPUT_NAMES, IX, NU, NX, STATE_NAMES, NumericModel, default_parameters
 from lapkit.nmpc.problem import NmpcProblem, fill_parameters, node_positions
 from lapkit.nmpc.settings import PRESETS, NmpcSettings, SolverConfig
-from lapkit.nmpc.stage_newton import StageNewton, consistent_warm_start
+from lapkit.nmpc.stage_newton import StageNewton
 
 #: States taken from the measurement (the rest come from the current plan), paper III-B-1.
 MEASURED = tuple(IX[k] for k in ("yaw_rate_radps", "speed_mps", "sideslip_rad", "e_m",
@@ -87,7 +87,6 @@ class _InteriorPointBackend:
         self.solver = solver
         self.lbg, self.ubg, self.lbw, self.ubw = nlp["lbg"], nlp["ubg"], nlp["lbw"], nlp["ubw"]
         self.warm_dual = config.warm_start_dual
-        self.problem = problem
         self.stage_newton = StageNewton(problem, compiled=self.compiled) \
             if config.consistent_warm_start else None
 
@@ -109,7 +108,7 @@ class _InteriorPointBackend:
         (compact: of the compact NLP) and only meant to be handed back on the next call."""
         start = time.perf_counter()
         if self.stage_newton is not None:
-            w0 = consistent_warm_start(self.problem, self.stage_newton, w0, P)
+            w0 = self.stage_newton.consistent_warm_start(w0, P)
         if self.compact is not None:
             w0 = w0[self.compact.keep]
         args = {"x0": w0, "p": P, "lbx": self.lbw, "ubx": self.ubw, "lbg": self.lbg,

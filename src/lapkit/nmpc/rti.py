@@ -44,7 +44,6 @@ from lapkit.nmpc.stage_newton import (
     NEWTON_MAX_CALLS,
     NEWTON_TOL,
     StageNewton,
-    newton_parameters,
 )
 from lapkit.ocp.transcription import GAMMA, sdirk2_residuals
 
@@ -356,7 +355,7 @@ class RealTimeIteration:
 
         lay = self.problem.layout
         n = lay.n
-        ps, pe, hs = newton_parameters(self.problem, P)
+        ps, pe, hs = self.stage_newton.parameters(P)
         pk = np.column_stack([P[lay.node_p(k)] for k in range(n)])
         pn = np.column_stack([P[lay.node_p(k + 1)] for k in range(n)])
         pst = np.column_stack([P[lay.stage_p(k)] for k in range(n)])

@@ -68,8 +68,8 @@ class SolverConfig:
     #: out: the same problem, a third fewer variables and rows)
     compact: bool = False
     #: interior point: the shifted warm start's SDIRK2 stage states solved for its nodes and
-    #: inputs and its end node integrated (lapkit.nmpc.stage_newton.consistent_warm_start),
-    #: inside the timed call
+    #: inputs and its end node integrated, inside the timed call
+    #: (lapkit.nmpc.stage_newton.StageNewton.consistent_warm_start)
     consistent_warm_start: bool = False
     #: RTI: the preparation phase (stage Newton, linearisation) runs after each call at the
     #: predicted next state, so that a call only solves the QP (Nmpc.solve_from)

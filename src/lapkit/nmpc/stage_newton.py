@@ -3,7 +3,7 @@ of one step from ``x_k`` under ``u_k`` (the transcription of ``lapkit.ocp.transc
 
 Two users: the SQP/RTI backend condenses ξ and ζ out of its QP with it
 (:mod:`lapkit.nmpc.rti`), and the interior-point backends make a shifted warm start
-consistent with it (:func:`consistent_warm_start`). One SX function per stage — Newton
+consistent with it (:meth:`StageNewton.consistent_warm_start`). One SX function per stage — Newton
 iterations on the stage equation, then on the end equation, values only — mapped over the
 horizon and compiled when asked (cached on disk by hash, :mod:`lapkit.codegen`).
 """
@@ -21,10 +21,6 @@ NEWTON_ITERATIONS = 3  #: per compiled call; repeated while the residual is too 
 NEWTON_TOL = 1e-10  #: largest SDIRK2 residual (state units / state scale) accepted
 NEWTON_MAX_CALLS = 6
 NEWTON_ACCEPT = 1e-8  #: a stage whose SDIRK2 equations cannot be solved this well failed
-
-
-def _state_scale(problem: NmpcProblem) -> np.ndarray:
-    return problem.scale[problem.layout.x(0)]
 
 
 def build_newton(problem: NmpcProblem) -> ca.Function:
@@ -53,25 +49,11 @@ def build_newton(problem: NmpcProblem) -> ca.Function:
         _, r2 = split(xi_it, ze_it)
         ze_it = ze_it - ca.solve(eye - GAMMA * nh * jac_fs(ze_it, nu_, npe), r2)
     r1, r2 = split(xi_it, ze_it)
-    sx = ca.DM(_state_scale(problem))
+    sx = ca.DM(problem.scale[problem.layout.x(0)])
     res_inf = ca.norm_inf(ca.vertcat(r1 / sx, r2 / sx))
     return ca.Function("rti_newton", [nx_, nu_, nxi, nze, nps, npe, nh],
                        [xi_it, ze_it, eye - GAMMA * nh * jac_fs(xi_it, nu_, nps),
                         eye - GAMMA * nh * jac_fs(ze_it, nu_, npe), res_inf])
-
-
-def newton_parameters(problem: NmpcProblem, P: np.ndarray):
-    """The model parameter vectors of every stage at ``s + γh`` and ``s + h`` (9, n) and the
-    steps (1, n), from the NLP's parameter vector ``P``."""
-    lay = problem.layout
-    n, g0 = lay.n, NX + NU
-    mu, switches = [P[g0], P[g0 + 1]], [P[g0 + 2], P[g0 + 3]]
-    ps, pe = np.empty((9, n)), np.empty((9, n))
-    for k in range(n):
-        pst, pn = P[lay.stage_p(k)], P[lay.node_p(k + 1)]
-        ps[:, k] = [*mu, *pst[0:4], pst[4], *switches]
-        pe[:, k] = [*mu, *pn[0:4], pn[4], *switches]
-    return ps, pe, np.asarray(problem.steps, dtype=float)[None, :]
 
 
 class StageNewton:
@@ -93,6 +75,22 @@ class StageNewton:
                                                          getattr(lay, part)(k).stop)
                                                for k in range(lay.n)])
                         for part in ("x", "u", "xi", "zeta")}
+        # (9, n) positions in P of every stage's model parameters at s + γh and s + h:
+        # μ_f, μ_r, the road (4) and a_y of the stage or next node block, the two switches
+        g0 = NX + NU
+
+        def model_p(block) -> np.ndarray:
+            return np.array([g0, g0 + 1, *range(block.start, block.start + 5), g0 + 2, g0 + 3])
+
+        self._p_stage = np.column_stack([model_p(lay.stage_p(k)) for k in range(lay.n)])
+        self._p_end = np.column_stack([model_p(lay.node_p(k + 1)) for k in range(lay.n)])
+        self._steps = np.asarray(problem.steps, dtype=float)[None, :]
+
+    def parameters(self, P: np.ndarray):
+        """The model parameter vectors of every stage at ``s + γh`` and ``s + h`` (9, n) and
+        the steps (1, n), from the NLP's parameter vector ``P``."""
+        P = np.asarray(P, dtype=float)
+        return P[self._p_stage], P[self._p_end], self._steps
 
     def solve(self, xs, us, xi, ze, ps, pe, hs, tol: float = NEWTON_TOL):
         """Stage and end states of every stage (columns) from the guesses ``xi, ze``, to a
@@ -115,26 +113,26 @@ class StageNewton:
         return xi, ze, m1, m2, res
 
 
-def consistent_warm_start(problem: NmpcProblem, newton: StageNewton, w: np.ndarray,
-                          P: np.ndarray) -> np.ndarray:
-    """A shifted warm start ``w`` (scaled, stage-wise layout) made consistent with its own
-    nodes and inputs: every stage state ξ_k solved from ``(x_k, u_k)`` (the shift
-    interpolates it) and the end node ``X_N`` put on the last stage's integrated end state
-    (the shift has the reference there, which is off the plan's line by up to the whole
-    lateral offset: 0.7 of the NLP's scaled residual on a typical call). Stages whose
-    equations Newton cannot solve keep their values."""
-    lay, scale = problem.layout, problem.scale
-    n = lay.n
-    w = np.array(w, dtype=float)
-    ix, iu, ixi, ize = (newton.w_index[p] for p in ("x", "u", "xi", "zeta"))
-    xs, us, xi0, ze0 = (w[i] * scale[i] for i in (ix, iu, ixi, ize))
-    if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(us))):
-        return w
-    ps, pe, hs = newton_parameters(problem, P)
-    xi, ze, _, _, res = newton.solve(xs, us, xi0, ze0, ps, pe, hs, tol=NEWTON_ACCEPT)
-    ok = res < NEWTON_ACCEPT
-    w[ixi[:, ok]] = xi[:, ok] / scale[ixi[:, ok]]
-    if ok[n - 1]:
-        w[lay.zeta(n - 1)] = ze[:, n - 1] / scale[lay.zeta(n - 1)]
-        w[lay.x(n)] = ze[:, n - 1] / scale[lay.x(n)]
-    return np.clip(w, problem.nlp["lbw"], problem.nlp["ubw"])
+    def consistent_warm_start(self, w: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """A shifted warm start ``w`` (scaled, stage-wise layout) made consistent with its
+        own nodes and inputs: every stage state ξ_k solved from ``(x_k, u_k)`` (the shift
+        interpolates it) and the end node ``X_N`` put on the last stage's integrated end
+        state (the shift has the reference there, which is off the plan's line by up to the
+        whole lateral offset: 0.7 of the NLP's scaled residual on a typical call). Stages
+        whose equations Newton cannot solve keep their values."""
+        problem = self.problem
+        lay, scale = problem.layout, problem.scale
+        n = lay.n
+        w = np.array(w, dtype=float)
+        ix, iu, ixi, ize = (self.w_index[p] for p in ("x", "u", "xi", "zeta"))
+        xs, us, xi0, ze0 = (w[i] * scale[i] for i in (ix, iu, ixi, ize))
+        if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(us))):
+            return w
+        xi, ze, _, _, res = self.solve(xs, us, xi0, ze0, *self.parameters(P),
+                                       tol=NEWTON_ACCEPT)
+        ok = res < NEWTON_ACCEPT
+        w[ixi[:, ok]] = xi[:, ok] / scale[ixi[:, ok]]
+        if ok[n - 1]:
+            w[ize[:, n - 1]] = ze[:, n - 1] / scale[ize[:, n - 1]]
+            w[lay.x(n)] = ze[:, n - 1] / scale[lay.x(n)]
+        return np.clip(w, problem.nlp["lbw"], problem.nlp["ubw"])
