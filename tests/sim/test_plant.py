@@ -163,7 +163,7 @@ def test_axle_pair_equals_single_track_fiala(lc500, proportional):
 def test_load_weighted_rear_wheel_speed_gives_the_axle_force(lc500):
     """Linear range on a 20° bank (no yaw, no sideslip): the plant's rear axle force is
     ``C_r κ_w`` with κ_w from the load-weighted rear wheel speed, not from the plain mean."""
-    from lapkit.sim.loop import rear_wheel_speed
+    from lapkit.model.wheel_speed import rear_wheel_speed
 
     plant = Plant(lc500)
     t = lc500.tyres

@@ -92,6 +92,45 @@ class Session:
                                     self.table["s_unwrapped_m"].to_numpy(),
                                     self.track.length_m, a, b)
 
+    @classmethod
+    def load(cls, path: str | Path, *, track: str | Any | None = None) -> Session:
+        """Read a session written by :meth:`write` (the table and its JSON sidecar).
+
+        The track is the one the session was projected on (its name, or the file it was read
+        from, as recorded in the sidecar) unless ``track`` (a name, path or Track) is given.
+        """
+        from lapkit.track import load_track
+
+        target = Path(path)
+        if not target.is_file():
+            raise InputError("no such session file", source=target)
+        sidecar = target.with_suffix(".json")
+        if not sidecar.is_file():
+            raise InputError(f"no sidecar {sidecar.name} beside it (write sessions with "
+                             "lapkit ingest)", source=target)
+        try:
+            table = pd.read_parquet(target)
+        except Exception as exc:  # pyarrow raises several types for a file that is not Parquet
+            raise InputError(f"not a Parquet table ({type(exc).__name__}: {exc})",
+                             source=target) from None
+        try:
+            meta = json.loads(sidecar.read_text())
+        except (OSError, ValueError) as exc:
+            raise InputError(f"unreadable sidecar ({exc})", source=sidecar) from None
+        missing = [c for c in ("t_s", "s_m", "e_m", "dphi_rad", "lap") if c not in table]
+        if missing or "track" not in meta:
+            what = ", ".join(missing) if missing else "the sidecar's 'track'"
+            raise InputError(f"not a lapkit session table (missing {what})", source=target)
+        if track is None:
+            track = meta.get("track_source") or meta["track"]
+        trk = load_track(track) if isinstance(track, str | Path) else track
+        if abs(trk.length_m - float(meta.get("track_length_m", trk.length_m))) > 1e-3:
+            raise InputError(f"session was projected on a track of length "
+                             f"{meta['track_length_m']:.1f} m, {trk.name!r} is "
+                             f"{trk.length_m:.1f} m", source=target)
+        laps = pd.DataFrame(meta.get("laps", []))
+        return cls(table=table, laps=laps, meta=meta, track=trk)
+
     def write(self, path: str | Path, *, force: bool = False) -> tuple[Path, Path]:
         """Parquet table at ``path`` + JSON sidecar beside it (``.json``), both atomic."""
         target = Path(path)
@@ -104,6 +143,13 @@ class Session:
         with atomic_path(sidecar, force=force) as tmp:
             tmp.write_text(json.dumps(_jsonable(self.meta), indent=2))
         return target, sidecar
+
+
+def _track_source(track: Any, trk: Any) -> str:
+    """What :meth:`Session.load` loads the track from: a file's absolute path, else a name."""
+    if isinstance(track, str | Path) and Path(track).is_file():
+        return str(Path(track).resolve())
+    return trk.name
 
 
 def _jsonable(x: Any) -> Any:
@@ -211,6 +257,7 @@ def ingest(
     logs = [read_log(p, progress) for p in paths]
     meta: dict[str, Any] = {
         "lapkit_version": __version__, "track": trk.name, "track_length_m": trk.length_m,
+        "track_source": _track_source(track, trk),
         "rate_hz": rate_hz, "cutoff_hz": cutoff_hz,
         "filter": "4th-order Butterworth low-pass, forward-backward (scipy sosfiltfilt)",
         "dbc": str(dbc) if dbc is not None else "lapkit_lc500 (shipped)",

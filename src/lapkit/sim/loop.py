@@ -23,7 +23,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from lapkit.model import IX, NX, STATE_NAMES, topology
+from lapkit.model import IX, NX, STATE_NAMES
+from lapkit.model.wheel_speed import rear_wheel_speed
 from lapkit.sim.friction import FrictionProfile, constant
 from lapkit.sim.plant import NPP, PP, PX, CompiledStep, Plant, PlantSettings
 from lapkit.ukf.settings import UKF_INPUT_NAMES
@@ -197,35 +198,6 @@ class Road:
         sw = s % self.L
         vals = [float(np.interp(sw, self.s, self.tab[:, j])) for j in range(4)]
         return (*vals, float(np.interp(sw, self.s, self.ay)))
-
-
-def rear_wheel_speed(omega_rl: float, omega_rr: float, vehicle, *, yaw_rate_radps: float,
-                     speed_mps: float, dfz_n: float, curvature_1pm: float = 0.0,
-                     grade_rad: float = 0.0, bank_rad: float = 0.0, dgrade_1pm: float = 0.0,
-                     roll_front_share: float | None = None) -> float:
-    """The single-track model's rear wheel speed from the two measured ones, rad/s: their mean
-    weighted by the estimated wheel loads, ``(1 − w) ω_rl + w ω_rr``.
-
-    With per-wheel stiffness proportional to load, the axle's force in the linear range is
-    ``C_axle Σ (F_z,i/F_z,axle) κ_i`` — the load-weighted slip ratio, not the mean (which
-    overstates the force when the light inside wheel slips more, e.g. braking in a corner).
-    Loads from measured signals: rear axle ``m (g cos θ cos ψ + A_v) a/L + dF_z`` (dF_z: the
-    UKF's estimate), right-wheel share ``1/2 + λ_r h (m r V − F_gy) / (t_r F_z,r)`` with
-    ``λ_r = 1 − λ_f`` (default ``a/L``), the plant's steady lateral transfer (docs/simulator.md).
-    """
-    c, g = vehicle.chassis, vehicle.gravity_mps2
-    m, h, L = c.mass_kg, c.cg_height_m, c.wheelbase_m
-    lam_r = 1.0 - (roll_front_share if roll_front_share is not None
-                   else c.cg_to_rear_axle_m / L)
-    a_v = topology.vertical_acceleration(curvature_1pm, grade_rad, bank_rad, dgrade_1pm,
-                                         speed_mps)
-    _, fz_rear = topology.static_axle_loads(m, c.cg_to_front_axle_m, c.cg_to_rear_axle_m, g,
-                                            grade_rad, bank_rad, a_v)
-    fz_rear = max(fz_rear + dfz_n, 0.05 * m * g)
-    _, f_gy = topology.gravity_forces(m, g, grade_rad, bank_rad)
-    d_r = lam_r * h * (m * yaw_rate_radps * speed_mps - f_gy) / c.track_width_rear_m
-    w = min(max(0.5 + d_r / fz_rear, 0.0), 1.0)
-    return (1.0 - w) * omega_rl + w * omega_rr
 
 
 def model_state(xp: np.ndarray) -> np.ndarray:

@@ -188,7 +188,8 @@ def ukf_tuning_log(result, vehicle, plant_settings=None, *, seed: int = 0) -> di
     the inputs the loop gives the filter (load-weighted rear wheel speed with the true ``dF_z``,
     actual axle torques after ABS / TC, road, ``a_y,ff``) and ``(r, V, β)``, with the loop's
     seeded sensor noise. The true friction is ``result.samples["mu_front"]``, ``["mu_rear"]``."""
-    from lapkit.sim.loop import NoiseSettings, rear_wheel_speed
+    from lapkit.model.wheel_speed import rear_wheel_speed
+    from lapkit.sim.loop import NoiseSettings
     from lapkit.sim.plant import PP, PX
 
     smp = result.samples
@@ -202,12 +203,12 @@ def ukf_tuning_log(result, vehicle, plant_settings=None, *, seed: int = 0) -> di
     speed = np.hypot(xp[:, PX["vx_mps"]], xp[:, PX["vy_mps"]])
     beta = np.arctan2(xp[:, PX["vy_mps"]], xp[:, PX["vx_mps"]])
     r = xp[:, PX["yaw_rate_radps"]]
-    omega = np.array([rear_wheel_speed(
-        xp[i, PX["omega_rl_radps"]], xp[i, PX["omega_rr_radps"]], vehicle,
-        yaw_rate_radps=r[i], speed_mps=speed[i], dfz_n=xp[i, PX["dfz_n"]],
-        curvature_1pm=pp[i, PP["curvature_1pm"]], grade_rad=pp[i, PP["grade_rad"]],
-        bank_rad=pp[i, PP["bank_rad"]], dgrade_1pm=pp[i, PP["dgrade_1pm"]],
-        roll_front_share=plant.roll_front) for i in range(n)])
+    omega = rear_wheel_speed(
+        xp[:, PX["omega_rl_radps"]], xp[:, PX["omega_rr_radps"]], vehicle,
+        yaw_rate_radps=r, speed_mps=speed, dfz_n=xp[:, PX["dfz_n"]],
+        curvature_1pm=pp[:, PP["curvature_1pm"]], grade_rad=pp[:, PP["grade_rad"]],
+        bank_rad=pp[:, PP["bank_rad"]], dgrade_1pm=pp[:, PP["dgrade_1pm"]],
+        roll_front_share=plant.roll_front)
     rng = np.random.default_rng(seed)
 
     def noisy(values, sigma):
