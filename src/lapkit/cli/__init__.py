@@ -13,6 +13,7 @@ import typer
 from lapkit import __version__
 from lapkit.cli.ingest_cmd import info, ingest
 from lapkit.cli.reference_cmd import reference
+from lapkit.cli.replay_cmd import replay
 from lapkit.cli.simulate_cmd import simulate
 from lapkit.cli.track_cmd import app as track_app
 from lapkit.cli.vehicle_cmd import app as vehicle_app
@@ -34,6 +35,7 @@ app.command("reference")(reference)
 app.command("ingest")(ingest)
 app.command("info")(info)
 app.command("simulate")(simulate)
+app.command("replay")(replay)
 
 
 def _version(value: bool) -> None:

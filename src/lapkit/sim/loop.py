@@ -160,25 +160,35 @@ class LowLevel:
 
     def command(self, x_target: np.ndarray, u_target: np.ndarray, omega_rear: float,
                 t: float) -> dict:
-        act = x_target[7:11].copy()
-        if self.lead:
-            act = act + self.lags * u_target
         want = int(self.pt.select_gear(max(omega_rear, 0.1))[0])
         if want != self.gear and t - self.last_shift_t >= self.min_shift:
             self.gear, self.last_shift_t = want, t
-        by_gear = self.pt.drive_torque_by_gear_nm(max(omega_rear, 0.1))[0]
-        tau_max = float(by_gear[self.gear - 1])
-        steer = float(np.clip(act[0], -self.v.steering.max_angle_rad,
-                              self.v.steering.max_angle_rad))
-        drive = float(np.clip(act[1], 0.0, tau_max))
-        bf = float(np.clip(act[2], -self.v.brakes.max_torque_front_nm, 0.0))
-        br = float(np.clip(act[3], -self.v.brakes.max_torque_rear_nm, 0.0))
-        ratio = self.pt.overall_ratios[self.gear - 1]
-        eff = self.v.powertrain.driveline_efficiency
-        return {"steer_cmd_rad": steer, "drive_torque_cmd_nm": drive,
-                "brake_torque_front_cmd_nm": bf, "brake_torque_rear_cmd_nm": br,
-                "gear": self.gear, "engine_torque_cmd_nm": drive / (ratio * eff),
-                "engine_speed_radps": max(omega_rear, 0.0) * ratio}
+        return actuator_command(self.v, self.pt, x_target, u_target, gear=self.gear,
+                                omega_rear=omega_rear, lags_s=self.lags if self.lead else None)
+
+
+def actuator_command(vehicle, powertrain: PowertrainModel, x_target: np.ndarray,
+                     u_target: np.ndarray, *, gear: int, omega_rear: float,
+                     lags_s: np.ndarray | None) -> dict:
+    """The low level's actuator commands from a plan's targets at the current s: the plan's
+    actuator states (δ, τ, τ_brake,f, τ_brake,r), led by ``lags_s · rate`` when ``lags_s`` is
+    given, clipped to the steering range, the engine envelope in ``gear`` and brakes ≤ 0."""
+    act = np.asarray(x_target, float)[7:11].copy()
+    if lags_s is not None:
+        act = act + lags_s * np.asarray(u_target, float)
+    by_gear = powertrain.drive_torque_by_gear_nm(max(omega_rear, 0.1))[0]
+    tau_max = float(by_gear[gear - 1])
+    steer = float(np.clip(act[0], -vehicle.steering.max_angle_rad,
+                          vehicle.steering.max_angle_rad))
+    drive = float(np.clip(act[1], 0.0, tau_max))
+    bf = float(np.clip(act[2], -vehicle.brakes.max_torque_front_nm, 0.0))
+    br = float(np.clip(act[3], -vehicle.brakes.max_torque_rear_nm, 0.0))
+    ratio = powertrain.overall_ratios[gear - 1]
+    eff = vehicle.powertrain.driveline_efficiency
+    return {"steer_cmd_rad": steer, "drive_torque_cmd_nm": drive,
+            "brake_torque_front_cmd_nm": bf, "brake_torque_rear_cmd_nm": br,
+            "gear": gear, "engine_torque_cmd_nm": drive / (ratio * eff),
+            "engine_speed_radps": max(omega_rear, 0.0) * ratio}
 
 
 class Road:

@@ -1,0 +1,182 @@
+"""From session columns to what the estimator and the controller take (one adapter).
+
+A session table (``lapkit ingest``) is in the car's terms: OxTS navigation, per-wheel CAN
+feedback and commands. The UKF (paper IV) wants ``(r, V, β)`` measurements and the inputs of
+:data:`lapkit.ukf.settings.UKF_INPUT_NAMES`; the NMPC (paper III-B-1) wants the measured
+``r, V, β, e, Δφ`` at an arc length. :class:`LoggedSignals` holds those columns, validated,
+and says for every row whether (and why not) a solve can start from it.
+
+Conventions: ``V`` is the planar speed ``hypot(v_x, v_y)`` (the model's; the table's
+``speed_mps`` includes the vertical velocity), axle torques are the sums of the two wheels,
+``s`` is the unwrapped arc length (continuous across laps).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from lapkit.errors import InputError
+from lapkit.model import IX, NX
+from lapkit.model.wheel_speed import rear_wheel_speed
+from lapkit.ukf.settings import NW, UKF_INPUT_NAMES
+
+#: Why a row cannot start a solve, by priority (the first that applies is recorded).
+INVALID_REASONS = ("non_finite", "gnss_gap", "nav_invalid", "off_track", "too_slow")
+#: Below this speed the model's β and slip ratios are not meaningful, m/s.
+MIN_SPEED_MPS = 5.0
+#: A state further than this beyond the track edge is off the track, m.
+OFF_TRACK_MARGIN_M = 2.0
+
+FEEDBACK = {"steer_rad": "roadwheel_angle_rad", "drive_torque_nm": "drive_torque_nm"}
+COMMANDS = {"steer_cmd_rad": "roadwheel_angle_cmd_rad",
+            "drive_torque_cmd_nm": "drive_torque_cmd_nm"}
+
+
+@dataclass
+class LoggedSignals:
+    """One session's columns in the model's terms (arrays over the session's rows)."""
+
+    t_s: np.ndarray
+    s_m: np.ndarray  #: unwrapped arc length
+    lap: np.ndarray
+    yaw_rate_radps: np.ndarray
+    speed_mps: np.ndarray
+    sideslip_rad: np.ndarray
+    e_m: np.ndarray
+    dphi_rad: np.ndarray
+    omega_rl_radps: np.ndarray
+    omega_rr_radps: np.ndarray
+    gear: np.ndarray
+    #: logged actuator feedback (axle sums for the brakes): steer_rad, drive_torque_nm,
+    #: brake_torque_front_nm, brake_torque_rear_nm and the four wheels' brake_torque_*_nm
+    feedback: dict[str, np.ndarray]
+    #: logged commands (NaN where the log has none): steer_cmd_rad, drive_torque_cmd_nm,
+    #: brake_torque_front_cmd_nm, brake_torque_rear_cmd_nm
+    commands: dict[str, np.ndarray]
+    has_can: bool
+    reason: np.ndarray  #: "" where a solve may start, else one of INVALID_REASONS
+
+    @property
+    def valid(self) -> np.ndarray:
+        return self.reason == ""
+
+    def __len__(self) -> int:
+        return self.t_s.size
+
+    def row_at(self, t_s: float) -> int:
+        """The last row at or before ``t_s`` (rows are on a uniform grid)."""
+        return int(np.clip(np.searchsorted(self.t_s, t_s + 1e-9, side="right") - 1, 0,
+                           len(self) - 1))
+
+    def measured_state(self, i: int) -> np.ndarray:
+        """The model state with the measured ``r, V, β, e, Δφ`` of row ``i`` (the rest 0: the
+        NMPC's lookahead takes them from its plan)."""
+        x = np.zeros(NX)
+        for name in ("yaw_rate_radps", "speed_mps", "sideslip_rad", "e_m", "dphi_rad"):
+            x[IX[name]] = getattr(self, name)[i]
+        return x
+
+    def measurement(self, t_s: float) -> np.ndarray:
+        """``(r, V, β)`` at ``t_s``, linearly interpolated."""
+        return np.array([np.interp(t_s, self.t_s, getattr(self, n)) for n in
+                         ("yaw_rate_radps", "speed_mps", "sideslip_rad")])
+
+    def ukf_inputs(self, t_s: float, road: dict[str, float], vehicle, *, dfz_n: float,
+                   roll_front_share: float | None = None) -> np.ndarray:
+        """The UKF's inputs (:data:`UKF_INPUT_NAMES`) at ``t_s`` from the logged feedback and
+        the road at the car's ``s``; the rear wheel speed load-weighted with ``dfz_n``."""
+        def at(values):
+            return float(np.interp(t_s, self.t_s, values))
+
+        r, v = at(self.yaw_rate_radps), at(self.speed_mps)
+        omega = rear_wheel_speed(at(self.omega_rl_radps), at(self.omega_rr_radps), vehicle,
+                                 yaw_rate_radps=r, speed_mps=v, dfz_n=dfz_n,
+                                 curvature_1pm=road["curvature_1pm"],
+                                 grade_rad=road["grade_rad"], bank_rad=road["bank_rad"],
+                                 dgrade_1pm=road["dgrade_1pm"],
+                                 roll_front_share=roll_front_share)
+        values = {"rear_wheel_speed_radps": omega, "e_m": at(self.e_m),
+                  "dphi_rad": at(self.dphi_rad), "steer_rad": at(self.feedback["steer_rad"]),
+                  "drive_torque_nm": at(self.feedback["drive_torque_nm"]),
+                  "brake_torque_front_nm": at(self.feedback["brake_torque_front_nm"]),
+                  "brake_torque_rear_nm": at(self.feedback["brake_torque_rear_nm"]),
+                  **{k: float(road[k]) for k in ("curvature_1pm", "grade_rad", "bank_rad",
+                                                  "dgrade_1pm", "ay_ff_mps2")}}
+        w = np.array([values[name] for name in UKF_INPUT_NAMES])
+        assert w.size == NW
+        return w
+
+
+def _column(table, name: str, source: str, *, required: bool) -> np.ndarray:
+    if name in table:
+        return table[name].to_numpy(dtype=float, na_value=np.nan)
+    if required:
+        raise InputError(f"the session has no column {name!r}", source=source)
+    return np.full(len(table), np.nan)
+
+
+def signals_from_session(session, *, source: str = "session") -> LoggedSignals:
+    """The :class:`LoggedSignals` of a :class:`lapkit.ingest.Session` (``source`` names it
+    in errors)."""
+    tab = session.table
+    col = {name: _column(tab, name, source, required=True) for name in (
+        "t_s", "s_unwrapped_m", "yaw_rate_radps", "vx_mps", "vy_mps", "sideslip_rad", "e_m",
+        "dphi_rad")}
+    can_cols = ("roadwheel_angle_rad", "drive_torque_nm", "wheel_speed_rl_radps",
+                "wheel_speed_rr_radps", *(f"brake_torque_{w}_nm" for w in ("fl", "fr", "rl",
+                                                                           "rr")))
+    can = {name: _column(tab, name, source, required=False) for name in can_cols}
+    has_can = all(np.any(np.isfinite(v)) for v in can.values())
+    feedback = {"steer_rad": can["roadwheel_angle_rad"],
+                "drive_torque_nm": can["drive_torque_nm"],
+                "brake_torque_front_nm": can["brake_torque_fl_nm"] + can["brake_torque_fr_nm"],
+                "brake_torque_rear_nm": can["brake_torque_rl_nm"] + can["brake_torque_rr_nm"],
+                **{f"brake_torque_{w}_nm": can[f"brake_torque_{w}_nm"]
+                   for w in ("fl", "fr", "rl", "rr")}}
+    cmd = {name: _column(tab, name, source, required=False) for name in (
+        "roadwheel_angle_cmd_rad", "drive_torque_cmd_nm",
+        *(f"brake_torque_{w}_cmd_nm" for w in ("fl", "fr", "rl", "rr")))}
+    commands = {"steer_cmd_rad": cmd["roadwheel_angle_cmd_rad"],
+                "drive_torque_cmd_nm": cmd["drive_torque_cmd_nm"],
+                "brake_torque_front_cmd_nm": cmd["brake_torque_fl_cmd_nm"]
+                + cmd["brake_torque_fr_cmd_nm"],
+                "brake_torque_rear_cmd_nm": cmd["brake_torque_rl_cmd_nm"]
+                + cmd["brake_torque_rr_cmd_nm"]}
+    speed = np.hypot(col["vx_mps"], col["vy_mps"])
+    n = len(tab)
+    reason = np.full(n, "", dtype=object)
+    trk = session.track
+    s_wrapped = np.mod(col["s_unwrapped_m"], trk.length_m)
+    ok_s = np.isfinite(s_wrapped)
+    wl = np.full(n, np.inf)
+    wr = np.full(n, np.inf)
+    if ok_s.any():
+        wl[ok_s] = trk.interp("width_left_m", s_wrapped[ok_s])
+        wr[ok_s] = trk.interp("width_right_m", s_wrapped[ok_s])
+    e = col["e_m"]
+    checks = {
+        "non_finite": ~np.all(np.isfinite(np.column_stack(
+            [col["s_unwrapped_m"], col["yaw_rate_radps"], speed, col["sideslip_rad"], e,
+             col["dphi_rad"]])), axis=1),
+        "gnss_gap": tab["gnss_gap"].to_numpy(dtype=bool) if "gnss_gap" in tab
+        else np.zeros(n, bool),
+        "nav_invalid": ~tab["nav_valid"].to_numpy(dtype=bool) if "nav_valid" in tab
+        else np.zeros(n, bool),
+        "off_track": (e > wl + OFF_TRACK_MARGIN_M) | (e < -(wr + OFF_TRACK_MARGIN_M)),
+        "too_slow": speed < MIN_SPEED_MPS,
+    }
+    for name in reversed(INVALID_REASONS):  # the first reason in the list wins
+        reason[checks[name]] = name
+    gear = tab["gear"].to_numpy(dtype=float, na_value=np.nan) if "gear" in tab \
+        else np.full(n, np.nan)
+    lap = tab["lap"].to_numpy(dtype=float, na_value=np.nan) if "lap" in tab \
+        else np.zeros(n)
+    return LoggedSignals(
+        t_s=col["t_s"], s_m=col["s_unwrapped_m"], lap=lap,
+        yaw_rate_radps=col["yaw_rate_radps"], speed_mps=speed,
+        sideslip_rad=col["sideslip_rad"], e_m=e, dphi_rad=col["dphi_rad"],
+        omega_rl_radps=can["wheel_speed_rl_radps"], omega_rr_radps=can["wheel_speed_rr_radps"],
+        gear=gear, feedback=feedback, commands=commands, has_can=has_can,
+        reason=reason.astype(str))

@@ -1,0 +1,213 @@
+"""One replay of one session: the window, the UKF pass, the NMPC (serial or in segments on
+worker processes), prediction errors and the run's statistics."""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from lapkit.errors import InputError
+from lapkit.replay.adapter import LoggedSignals, signals_from_session
+from lapkit.replay.run import (
+    ReplayResult,
+    ReplaySettings,
+    plans_table,
+    prediction_errors,
+    replay_instants,
+    replay_nmpc,
+    replay_window,
+    run_ukf,
+)
+from lapkit.replay.stats import PAPER, grouped_statistics, solve_statistics, turn_labels
+
+#: Solves discarded at the start of each parallel segment (its warm-up), seconds of log.
+WARMUP_S = 3.0
+
+
+class ReplayWarning(UserWarning):
+    """Something the user should know about a replay that still ran (e.g. no CAN)."""
+
+
+def check_reference(session, reference, source: str) -> None:
+    """The reference must be of the session's track (same name and length)."""
+    ref_track = reference.metadata.get("track")
+    if ref_track is not None and ref_track != session.track.name:
+        raise InputError(f"the reference is of track {ref_track!r}, the session of "
+                         f"{session.track.name!r}", source=source)
+    if abs(reference.length_m - session.track.length_m) > 1.0:
+        raise InputError(f"the reference is {reference.length_m:.1f} m long, the session's "
+                         f"track {session.track.length_m:.1f} m", source=source)
+
+
+def build_nmpc(vehicle, track, reference, settings: ReplaySettings):
+    """The controller of a replay (its compiled libraries come from the cache)."""
+    from lapkit.nmpc import PRESETS, Nmpc, NmpcSettings
+
+    if settings.config not in PRESETS:
+        raise InputError(f"unknown solver configuration (known: {', '.join(PRESETS)})",
+                         source=settings.config)
+    return Nmpc(vehicle, track, reference, NmpcSettings(mu_limit=settings.mu_limit),
+                config=settings.config)
+
+
+def split_segments(instants: np.ndarray, t_s: np.ndarray, workers: int, warmup_s: float
+                   ) -> list[tuple[np.ndarray, int]]:
+    """``workers`` contiguous runs of instants, each preceded by up to ``warmup_s`` of
+    earlier instants: ``(instants to solve, how many of them are warm-up)``."""
+    parts = np.array_split(np.arange(instants.size), max(1, workers))
+    out = []
+    for part in parts:
+        if part.size == 0:
+            continue
+        start_t = t_s[instants[part[0]]] - warmup_s
+        first = int(np.searchsorted(t_s[instants], start_t - 1e-9)) if part[0] > 0 else 0
+        out.append((instants[first:part[-1] + 1], int(part[0] - first)))
+    return out
+
+
+def _segment_worker(job: dict) -> tuple[list[dict], list]:
+    """Worker process: rebuild what a segment needs from files and replay its instants."""
+    from lapkit.ingest.session import Session
+    from lapkit.reference import Reference
+    from lapkit.vehicle import resolve_vehicle
+
+    session = Session.load(job["session"])
+    reference = Reference.load(job["reference"])
+    vehicle = resolve_vehicle(job["vehicle"])
+    signals = signals_from_session(session, source=job["session"])
+    nmpc = build_nmpc(vehicle, session.track, reference, job["settings"])
+    rows, plans = replay_nmpc(signals, nmpc, job["instants"], vehicle, ukf=job["ukf"],
+                              settings=job["settings"])
+    warm = job["warmup"]
+    return rows[warm:], plans[warm:]
+
+
+def replay_session(session, reference, vehicle, settings: ReplaySettings, *,
+                   session_path: str | Path | None = None,
+                   reference_path: str | Path | None = None,
+                   vehicle_spec: str | None = None, workers: int = 1,
+                   nmpc=None, progress: Callable[[dict], None] | None = None) -> ReplayResult:
+    """Replay ``session`` (a :class:`lapkit.ingest.Session`) against ``reference``.
+
+    ``workers > 1`` splits the instants into segments replayed by worker processes (each
+    with :data:`WARMUP_S` of warm-up solves that are discarded); they reload the session,
+    reference and vehicle from ``session_path``, ``reference_path`` and ``vehicle_spec``.
+    """
+    source = str(session_path or "session")
+    check_reference(session, reference, str(reference_path or "reference"))
+    signals: LoggedSignals = signals_from_session(session, source=source)
+    window = replay_window(signals, settings, session.track.length_m)
+    instants = replay_instants(signals, window, settings.rate_hz)
+    if instants.size == 0:
+        raise InputError("no replay instant in the chosen window", source=source)
+    warn = []
+    if settings.ukf and not signals.has_can:
+        mu = settings.mu_init if settings.mu_init is not None else \
+            f"{vehicle.tyres.mu_front}/{vehicle.tyres.mu_rear}"
+        warn.append(f"{source}: no CAN actuator channels; the UKF needs the logged steering "
+                    f"and torques, so friction is fixed at {mu} and the command comparison "
+                    "columns are empty")
+        settings = replace(settings, ukf=False)
+    wall0 = time.perf_counter()
+    from lapkit.road import RoadSampler
+
+    road = RoadSampler(session.track, reference)
+    t_from = float(signals.t_s[window][0])
+    t_to = float(signals.t_s[window][-1])
+    # the UKF runs from the session's start, as the car would have run it
+    ukf = run_ukf(signals, road, vehicle, reference, settings, 0.0, t_to) \
+        if settings.ukf else None
+    ukf_wall = time.perf_counter() - wall0
+    if workers <= 1:
+        ctl = nmpc or build_nmpc(vehicle, session.track, reference, settings)
+        rows, plans = replay_nmpc(signals, ctl, instants, vehicle, ukf=ukf,
+                                  settings=settings, progress=progress)
+    else:
+        rows, plans = _parallel(signals, instants, ukf, settings, workers, session_path,
+                                reference_path, vehicle_spec, progress)
+    nmpc_wall = time.perf_counter() - wall0 - ukf_wall
+    solves = pd.DataFrame(rows)
+    solves.insert(0, "solve", np.arange(len(solves)))
+    solves = pd.concat([solves, prediction_errors(solves, plans, signals,
+                                                  settings.prediction_distances_m)], axis=1)
+    solves["turn"] = turn_labels(np.mod(solves["s_m"], session.track.length_m),
+                                 session.meta.get("turns_m", {}))
+    plans_df = plans_table(plans, solves["solve"].to_numpy())
+    if ukf is not None:
+        ukf = ukf[ukf["t_s"] >= t_from - 1e-9].reset_index(drop=True)
+    log_s = float(signals.t_s[instants[-1]] - signals.t_s[instants[0]]) + 1.0 / settings.rate_hz
+    wall = time.perf_counter() - wall0
+    meta = {
+        "settings": settings.to_dict(), "workers": workers,
+        "vehicle": vehicle.name, "track": session.track.name,
+        "reference": {"path": str(reference_path) if reference_path else None,
+                      "hashes": reference.metadata.get("hashes"),
+                      "lap_time_s": reference.metadata.get("lap_time_s"),
+                      "mu_limit": reference.metadata.get("mu_limit")},
+        "session": {"path": str(session_path) if session_path else None,
+                    "sources": [s.get("sha256") for s in session.meta.get("sources", [])],
+                    "duration_s": session.meta.get("duration_s")},
+        "log_seconds": log_s, "wall_s": wall, "ukf_wall_s": ukf_wall, "nmpc_wall_s": nmpc_wall,
+        "real_time_factor": log_s / wall if wall > 0 else math.nan,
+        "has_can": signals.has_can, "warnings": warn,
+        "paper": PAPER,
+        "overall": solve_statistics(solves),
+        "per_lap": grouped_statistics(solves, "lap"),
+        "per_turn": grouped_statistics(solves, "turn"),
+        "skipped_reasons": {str(k): int(v) for k, v in solves.loc[
+            solves["skipped"], "status"].value_counts().items()},
+    }
+    meta["agreement"] = command_agreement(solves)
+    for text in warn:
+        warnings.warn(text, ReplayWarning, stacklevel=2)
+    return ReplayResult(solves=solves, plans=plans_df,
+                        ukf=ukf if ukf is not None else pd.DataFrame(), meta=meta)
+
+
+def command_agreement(solves: pd.DataFrame) -> dict:
+    """Median and 95th percentile of |plan − logged| of each command (NaN rows left out)."""
+    out = {}
+    for name in ("steer_cmd_rad", "drive_torque_cmd_nm", "brake_torque_front_cmd_nm",
+                 "brake_torque_rear_cmd_nm"):
+        d = np.abs(solves[f"{name}_plan"] - solves[f"{name}_log"]).to_numpy(dtype=float)
+        d = d[np.isfinite(d)]
+        out[name] = {"median": float(np.median(d)) if d.size else math.nan,
+                     "p95": float(np.percentile(d, 95)) if d.size else math.nan,
+                     "n": int(d.size)}
+    return out
+
+
+def _parallel(signals, instants, ukf, settings, workers, session_path, reference_path,
+              vehicle_spec, progress):
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    if session_path is None or reference_path is None:
+        raise InputError("parallel replay needs the session and reference files",
+                         source="--workers")
+    segments = split_segments(instants, signals.t_s, workers, WARMUP_S)
+    jobs = [{"session": str(session_path), "reference": str(reference_path),
+             "vehicle": vehicle_spec, "settings": settings, "instants": seg, "warmup": warm,
+             "ukf": ukf} for seg, warm in segments]
+    rows, plans = [], []
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=len(jobs), mp_context=ctx) as pool:
+        done = 0
+        t0 = time.perf_counter()
+        for seg_rows, seg_plans in pool.map(_segment_worker, jobs):
+            rows.extend(seg_rows)
+            plans.extend(seg_plans)
+            done += len(seg_rows)
+            if progress is not None:
+                progress({"done": done, "total": len(instants),
+                          "t_s": seg_rows[-1]["t_s"] if seg_rows else 0.0,
+                          "log_s": done / settings.rate_hz,
+                          "wall_s": time.perf_counter() - t0})
+    return rows, plans
