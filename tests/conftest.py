@@ -57,3 +57,25 @@ def synthetic(track):
 @pytest.fixture(scope="session")
 def written(synthetic, tmp_path_factory):
     return write_all(tmp_path_factory.mktemp("logs") / "run", synthetic.run)
+
+
+# -- a short closed-loop simulator run (tests/sim and tests/replay), once per session ----------
+@pytest.fixture(scope="session")
+def short_sim_run(thw_reference):
+    """200 m of Thunderhill West with the simulator's defaults (NMPC ipopt-warm, UKF)."""
+    from lapkit.sim.loop import SimSettings, simulate_closed_loop
+
+    track, vehicle, _, reference = thw_reference
+    result = simulate_closed_loop(vehicle, track, reference,
+                                  SimSettings(distance_m=200.0, seed=3))
+    return track, vehicle, result
+
+
+@pytest.fixture(scope="session")
+def short_sim_logs(short_sim_run, tmp_path_factory):
+    """That run written in every format: ``(RunData, {format: path})``."""
+    from lapkit.sim.record import to_rundata
+
+    track, vehicle, result = short_sim_run
+    run = to_rundata(result, track, vehicle, seed=3)
+    return run, write_all(tmp_path_factory.mktemp("sim") / "short", run)

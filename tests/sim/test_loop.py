@@ -11,25 +11,19 @@ import pytest
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
-from lapkit.logs import msgdefs, ncom, write_all
+from lapkit.logs import msgdefs, ncom
 from lapkit.logs.dbc import shipped_dbc_path
-from lapkit.sim.loop import SimSettings, simulate_closed_loop
-from lapkit.sim.record import summarise, to_rundata
+from lapkit.sim.record import summarise
 
 
 @pytest.fixture(scope="module")
-def short_run(thw_reference):
-    track, vehicle, _, reference = thw_reference
-    result = simulate_closed_loop(vehicle, track, reference,
-                                  SimSettings(distance_m=200.0, seed=3))
-    return track, vehicle, result
+def short_run(short_sim_run):
+    return short_sim_run
 
 
 @pytest.fixture(scope="module")
-def written(short_run, tmp_path_factory):
-    track, vehicle, result = short_run
-    run = to_rundata(result, track, vehicle, seed=3)
-    return run, write_all(tmp_path_factory.mktemp("sim") / "short", run)
+def written(short_sim_logs):
+    return short_sim_logs
 
 
 def test_short_run_stays_on_track_and_records_solves(short_run):

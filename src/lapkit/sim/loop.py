@@ -25,6 +25,7 @@ import numpy as np
 
 from lapkit.model import IX, NX, STATE_NAMES
 from lapkit.model.wheel_speed import rear_wheel_speed
+from lapkit.plans import PlansInForce
 from lapkit.sim.friction import FrictionProfile, constant
 from lapkit.sim.plant import NPP, PP, PX, CompiledStep, Plant, PlantSettings
 from lapkit.ukf.settings import UKF_INPUT_NAMES
@@ -119,30 +120,6 @@ class Rates:
             return n
         self.nmpc, self.ukf = ticks(s.nmpc_rate_hz), ticks(s.ukf_rate_hz)
         self.low, self.log = ticks(s.lowlevel_rate_hz), ticks(s.log_rate_hz)
-
-
-class ActivePlan:
-    """The plan the low level follows: from a :class:`~lapkit.nmpc.PlanResult`, else the
-    reference."""
-
-    def __init__(self, reference) -> None:
-        self.reference = reference
-        self.s = None
-        self.x = None
-        self.u = None
-
-    def set(self, result) -> None:
-        self.s = np.asarray(result.s_nodes_m, float)
-        self.x = np.asarray(result.states, float)
-        self.u = np.asarray(result.inputs, float)
-
-    def targets(self, s: float) -> tuple[np.ndarray, np.ndarray]:
-        """``(states (NX,), inputs (NU,))`` at ``s``."""
-        if self.s is None or s < self.s[0] or s > self.s[-1]:
-            return self.reference.states_at([s])[0], self.reference.inputs_at([s])[0]
-        x = np.array([np.interp(s, self.s, self.x[:, j]) for j in range(NX)])
-        k = min(max(int(np.searchsorted(self.s, s, side="right")) - 1, 0), len(self.u) - 1)
-        return x, self.u[k]
 
 
 class LowLevel:
@@ -298,7 +275,7 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
     end_s = st.s0_m + (st.distance_m if st.distance_m is not None else st.laps * L)
     max_ticks = (int(st.max_time_s / dt) if st.max_time_s is not None
                  else int(10 * (end_s - st.s0_m) / 5.0 / dt))
-    plan = ActivePlan(reference)
+    plan = PlansInForce(reference)  # the activated plans (newest first)
     pending: list[tuple[float, object]] = []
     cmd = None
     samples: dict[str, list] = {}
@@ -356,7 +333,8 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
                            ("plan_s_m", np.asarray(res.s_nodes_m))):
                 solves[k_].append(v_)
         while pending and pending[0][0] <= t + 1e-9:
-            plan.set(pending.pop(0)[1])
+            done = pending.pop(0)[1]
+            plan.push(done.s_nodes_m, done.states, done.inputs)
         # -- UKF (62.5 Hz) --------------------------------------------------------------------
         if tick % rates.ukf == 0:
             xm = measure(xp, (kap, grade, bank, dgrade, ay_ff))
@@ -381,7 +359,7 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
                 ukf_rows[k_].append(v_)
         # -- low level (100 Hz) ---------------------------------------------------------------
         if tick % rates.low == 0:
-            xt, ut = plan.targets(s)
+            xt, ut = plan.states_at(s)[0], plan.inputs_at(s)[0]
             omega_r = 0.5 * (xp[PX["omega_rl_radps"]] + xp[PX["omega_rr_radps"]])
             cmd = low.command(xt, ut, omega_r, t)
         p[:] = (mu_f, mu_r, kap, grade, bank, dgrade, ay_ff, cmd["steer_cmd_rad"],
