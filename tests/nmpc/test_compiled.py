@@ -74,7 +74,7 @@ def _check_compiled_equals_interpreted(setup, monkeypatch):
     from lapkit.nmpc.problem import fill_parameters
 
     P = fill_parameters(prob, x0=x0, u_prev=reference.inputs_at([s0])[0], s0=s0,
-                        mu_front=MU[0], mu_rear=MU[1], track=track, reference=reference,
+                        mu_front=MU[0], mu_rear=MU[1], road=interpreted.road,
                         margin_m=interpreted.margin_m)
     w = w0 + 0.01 * rng.standard_normal(lay.n_w)
     for name in FUNCTIONS:

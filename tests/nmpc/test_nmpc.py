@@ -172,7 +172,7 @@ def test_rti_step_is_stationary_at_the_ipopt_optimum(setup):
     w = ctl._w.copy()
     u_prev = (w * prob.scale)[prob.layout.u_prev(0)]
     P = fill_parameters(prob, x0=x0, u_prev=u_prev, s0=s0, mu_front=MU[0], mu_rear=MU[1],
-                        track=track, reference=reference, margin_m=ctl.margin_m)
+                        road=ctl.road, margin_m=ctl.margin_m)
     rti = RealTimeIteration(prob, SolverConfig(name="rti", method="rti", max_iter=1))
     w_next, f, *_ = rti.solve(w, P)
     moved = np.abs(w_next - w)

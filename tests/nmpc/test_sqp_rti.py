@@ -82,7 +82,7 @@ def test_sqp_solution_is_a_kkt_point_of_the_full_nlp(setup, sqp):
     """First-order optimality on the NLP of problem.py (not the condensed one the SQP
     works on): with the active set read off the solution, least-squares multipliers make
     the Lagrangian gradient vanish with the right signs, and the point is feasible."""
-    track, _, reference = setup
+    _, _, reference = setup
     s0 = 950.0
     x0 = reference.states_at([s0])[0]
     sqp.backend._lam = None
@@ -92,7 +92,7 @@ def test_sqp_solution_is_a_kkt_point_of_the_full_nlp(setup, sqp):
     w = sqp._w
     u_prev = (w * prob.scale)[prob.layout.u_prev(0)]
     P = fill_parameters(prob, x0=x0, u_prev=u_prev, s0=s0, mu_front=MU[0], mu_rear=MU[1],
-                        track=track, reference=reference, margin_m=sqp.margin_m)
+                        road=sqp.road, margin_m=sqp.margin_m)
     stationarity, wrong_sign, viol, lam_max = _kkt_residual(prob, w, P)
     assert viol < 1e-7
     assert stationarity < 1e-4  # a tight IPOPT solution scores 3e-5 here

@@ -34,8 +34,7 @@ def _shifted_warm_start(ctl, track, reference, s0, advance):
     x1 = ctl._plan_states(np.array([s1]))[0]
     u1 = ctl._plan_inputs(np.array([s1]))[0]
     P = fill_parameters(ctl.problem, x0=x1, u_prev=u1, s0=s1, mu_front=MU[0],
-                        mu_rear=MU[1], track=track, reference=reference,
-                        margin_m=ctl.margin_m)
+                        mu_rear=MU[1], road=ctl.road, margin_m=ctl.margin_m)
     return s1, ctl.warm_start(s1, x1, u1), P
 
 
@@ -43,9 +42,16 @@ def _sdirk2_step(numeric, vehicle, track, reference, s, h, x, u):
     """(ξ, ζ) of one SDIRK2 step by fsolve on the numeric model, independently of CasADi's
     Newton: ξ = x + γh f(ξ), ζ = x + (1 − γ) h (ξ − x)/(γh) + γh f(ζ)."""
     def params(at):
-        kappa, grade, bank, dgrade = (a[0] for a in track.at([at], "curvature_1pm",
-                                                             "grade_rad", "bank_rad",
-                                                             "dgrade_1pm"))
+        # the road as the controller samples it (lapkit.road): the splines' values on a
+        # 0.25 m grid, linear in between (the splines themselves differ by up to 2e-5 1/m
+        # in curvature, which moves the stage states by ~1e-6 of their scale)
+        step = track.length_m / np.ceil(track.length_m / 0.25)
+        lo = np.floor(at / step) * step
+        frac = (at - lo) / step
+        kappa, grade, bank, dgrade = (
+            (1.0 - frac) * a[0] + frac * a[1]
+            for a in track.at([lo, lo + step], "curvature_1pm", "grade_rad", "bank_rad",
+                              "dgrade_1pm"))
         return default_parameters(vehicle, mu_front=MU[0], mu_rear=MU[1],
                                   curvature_1pm=kappa, grade_rad=grade, bank_rad=bank,
                                   dgrade_1pm=dgrade,

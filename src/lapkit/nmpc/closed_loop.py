@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lapkit.model import IX, default_parameters
+from lapkit.model import IP, IX
 from lapkit.model.integrate import TimeStepper
 from lapkit.nmpc.controller import Nmpc, PlanResult
 
@@ -51,7 +51,6 @@ def run_closed_loop(ctl: Nmpc, x_start: np.ndarray, s_start: float, distance_m: 
     s, t = float(s_start), 0.0
     every = max(1, round(1.0 / (rate_hz * dt_s)))
     step = 0
-    track, vehicle = ctl.track, ctl.vehicle
     while s - s_start < distance_m:
         if step % every == 0:
             x0, s0 = ctl.lookahead(x, s, mu_front, mu_rear)
@@ -64,16 +63,11 @@ def run_closed_loop(ctl: Nmpc, x_start: np.ndarray, s_start: float, distance_m: 
         for name in ACTUATORS:
             x[IX[name]] = command[name]
         u = np.array([command[name] for name in RATES])
-        kappa, grade, bank, dgrade = track.at([s], "curvature_1pm", "grade_rad", "bank_rad",
-                                              "dgrade_1pm")
-        ay = ctl.reference.at([s], "ay_mps2")[0, 0]
-        p = default_parameters(vehicle, mu_front=mu_front, mu_rear=mu_rear,
-                               curvature_1pm=kappa[0], grade_rad=grade[0], bank_rad=bank[0],
-                               dgrade_1pm=dgrade[0], ay_ff_mps2=ay,
-                               tau_bb_on=float(ctl.settings.tau_bb),
-                               load_transfer_on=float(ctl.settings.load_transfer))
+        p = ctl.road.model_parameters([s], mu_front=mu_front, mu_rear=mu_rear,
+                                      tau_bb_on=float(ctl.settings.tau_bb),
+                                      load_transfer_on=float(ctl.settings.load_transfer))[0]
         sdot = x[IX["speed_mps"]] * math.cos(x[IX["dphi_rad"]]) / (
-            1.0 - kappa[0] * x[IX["e_m"]])
+            1.0 - p[IP["curvature_1pm"]] * x[IX["e_m"]])
         x = stepper.step(x, u, p, dt_s)
         s += sdot * dt_s  # first order in s is enough at 10 ms
         t += dt_s

@@ -19,10 +19,11 @@ import numpy as np
 
 from lapkit.codegen import compile_dependencies, warn_uncompiled
 from lapkit.errors import LapkitError
-from lapkit.model import INPUT_NAMES, IX, NU, NX, STATE_NAMES, NumericModel, default_parameters
+from lapkit.model import INPUT_NAMES, IP, IX, NU, NX, STATE_NAMES, NumericModel
 from lapkit.nmpc.problem import NmpcProblem, fill_parameters, node_positions
 from lapkit.nmpc.settings import PRESETS, NmpcSettings, SolverConfig
 from lapkit.nmpc.stage_newton import StageNewton
+from lapkit.road import RoadSampler
 
 #: States taken from the measurement (the rest come from the current plan), paper III-B-1.
 MEASURED = tuple(IX[k] for k in ("yaw_rate_radps", "speed_mps", "sideslip_rad", "e_m",
@@ -138,6 +139,8 @@ class Nmpc:
                  config: SolverConfig | str = "paper") -> None:
         self.vehicle, self.track, self.reference = vehicle, track, reference
         self.settings = settings or NmpcSettings()
+        #: the track and the reference as dense tables (lapkit.road): every lookup goes here
+        self.road = RoadSampler(track, reference)
         self.config = PRESETS[config] if isinstance(config, str) else config
         self.problem = NmpcProblem(vehicle, self.settings)
         if self.config.method in ("sqp", "rti"):
@@ -185,7 +188,7 @@ class Nmpc:
             if not np.any(mask):
                 continue
             if plan_s is None:
-                out[mask] = self.reference.states_at(s[mask])
+                out[mask] = self.road.reference(s[mask], *STATE_NAMES)
             else:
                 out[mask] = np.column_stack([np.interp(s[mask], plan_s, plan_x[:, j])
                                              for j in range(NX)])
@@ -198,7 +201,7 @@ class Nmpc:
             if not np.any(mask):
                 continue
             if plan_s is None:
-                out[mask] = self.reference.inputs_at(s[mask])
+                out[mask] = self.road.reference(s[mask], *INPUT_NAMES)
             else:
                 idx = np.clip(np.searchsorted(plan_s, s[mask], side="right") - 1, 0,
                               len(plan_u) - 1)
@@ -245,19 +248,14 @@ class Nmpc:
         return x, s
 
     def _model_params(self, s, mu_front, mu_rear):
-        kappa, grade, bank, dgrade = self.track.at([s], "curvature_1pm", "grade_rad",
-                                                   "bank_rad", "dgrade_1pm")
-        ay = self.reference.at([s], "ay_mps2")[0, 0]
-        return default_parameters(
-            self.vehicle, mu_front=mu_front, mu_rear=mu_rear, curvature_1pm=kappa[0],
-            grade_rad=grade[0], bank_rad=bank[0], dgrade_1pm=dgrade[0], ay_ff_mps2=ay,
-            tau_bb_on=float(self.settings.tau_bb),
-            load_transfer_on=float(self.settings.load_transfer))
+        return self.road.model_parameters(
+            [s], mu_front=mu_front, mu_rear=mu_rear, tau_bb_on=float(self.settings.tau_bb),
+            load_transfer_on=float(self.settings.load_transfer))[0]
 
     @staticmethod
     def _sdot(x, p):
         return x[IX["speed_mps"]] * math.cos(x[IX["dphi_rad"]]) / (
-            1.0 - p[2] * x[IX["e_m"]])
+            1.0 - p[IP["curvature_1pm"]] * x[IX["e_m"]])
 
     # -- one NMPC call --------------------------------------------------------------------------
     def warm_start(self, s0: float, x0: np.ndarray, u_prev: np.ndarray, *,
@@ -295,8 +293,7 @@ class Nmpc:
         if u_prev is None:
             u_prev = self._plan_inputs(np.array([s0]))[0]
         P = fill_parameters(self.problem, x0=x0, u_prev=u_prev, s0=s0, mu_front=mu_front,
-                            mu_rear=mu_rear, track=self.track, reference=self.reference,
-                            margin_m=self.margin_m)
+                            mu_rear=mu_rear, road=self.road, margin_m=self.margin_m)
         self.last_parameters = P  #: the NLP's parameter vector of the latest call
         split = getattr(self.backend, "split", False)
         s_measured, out = s0, None
@@ -343,8 +340,8 @@ class Nmpc:
                                            mu_rear)
         self._last_s0 = s_measured
         if self.plan_x is None:
-            plan_s, plan_x = s_nodes, self.reference.states_at(s_nodes)
-            plan_u = self.reference.inputs_at(s_nodes[:-1])
+            plan_s, plan_x = s_nodes, self.road.reference(s_nodes, *STATE_NAMES)
+            plan_u = self.road.reference(s_nodes[:-1], *INPUT_NAMES)
         else:
             plan_s, plan_x, plan_u = self.plan_s, self.plan_x, self.plan_u
         return PlanResult(status, ok, iters, elapsed, f if ok else math.nan, s0, plan_s,
@@ -363,8 +360,8 @@ class Nmpc:
             x_next = self._plan_states(np.array([s_next]))[0]
             u_next = self._plan_inputs(np.array([s_next]))[0]
             P_next = fill_parameters(self.problem, x0=x_next, u_prev=u_next, s0=s_next,
-                                     mu_front=mu_front, mu_rear=mu_rear, track=self.track,
-                                     reference=self.reference, margin_m=self.margin_m)
+                                     mu_front=mu_front, mu_rear=mu_rear, road=self.road,
+                                     margin_m=self.margin_m)
             self.backend.prepare(self.warm_start(s_next, x_next, u_next), P_next)
             self._prepared_s0, self._prepared_p = s_next, P_next
         return f, time.perf_counter() - start

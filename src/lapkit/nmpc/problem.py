@@ -33,6 +33,7 @@ import numpy as np
 from lapkit.model import IX, NU, NX, OUTPUT_NAMES, VehicleModel
 from lapkit.nmpc.settings import NmpcSettings
 from lapkit.ocp.transcription import GAMMA, sdirk2_residuals
+from lapkit.road import RoadSampler
 from lapkit.vehicle import PowertrainModel, VehicleParams
 
 NS = 5  #: slacks per node: track bound, sideslip, front/rear friction, engine envelope
@@ -382,9 +383,10 @@ def node_positions(s0: float, steps: np.ndarray) -> np.ndarray:
 
 
 def fill_parameters(problem: NmpcProblem, *, x0: np.ndarray, u_prev: np.ndarray, s0: float,
-                    mu_front: float, mu_rear: float, track, reference,
+                    mu_front: float, mu_rear: float, road: RoadSampler,
                     margin_m: float) -> np.ndarray:
-    """The numeric parameter vector for a solve starting at arc length ``s0``."""
+    """The numeric parameter vector for a solve starting at arc length ``s0``; the track and
+    the reference along the horizon from ``road`` (:class:`lapkit.road.RoadSampler`)."""
     lay, st = problem.layout, problem.settings
     P = np.zeros(lay.n_p)
     P[:NX], P[NX:NX + NU] = x0, u_prev
@@ -394,16 +396,19 @@ def fill_parameters(problem: NmpcProblem, *, x0: np.ndarray, u_prev: np.ndarray,
                     0.0 if ratio is None else 1.0, 0.0 if ratio is None else ratio]
     s_nodes = node_positions(s0, problem.steps)
     s_stage = s_nodes[:-1] + GAMMA * problem.steps
-    road_n = np.column_stack(track.at(s_nodes, *ROAD))
-    road_s = np.column_stack(track.at(s_stage, *ROAD))
-    wl, wr = track.at(s_nodes, "width_left_m", "width_right_m")
-    ref_n = reference.at(s_nodes, "ay_mps2", "speed_mps", "brake_torque_front_nm",
-                         "brake_torque_rear_nm")
-    ref_s = reference.at(s_stage, "ay_mps2", "brake_torque_rate_front_nmps",
-                         "brake_torque_rate_rear_nmps")
-    for k in range(lay.n + 1):
-        P[lay.node_p(k)] = [*road_n[k], ref_n[k, 0], -(wr[k] - margin_m), wl[k] - margin_m,
-                            *ref_n[k, 1:]]
-    for k in range(lay.n):
-        P[lay.stage_p(k)] = [*road_s[k], *ref_s[k]]
+    s_all = np.concatenate([s_nodes, s_stage])
+    track = road.track_at(s_all, *ROAD, "width_left_m", "width_right_m")
+    n1 = lay.n + 1
+    ref_n = road.reference(s_nodes, "ay_mps2", "speed_mps", "brake_torque_front_nm",
+                           "brake_torque_rear_nm")
+    ref_s = road.reference(s_stage, "ay_mps2", "brake_torque_rate_front_nmps",
+                           "brake_torque_rate_rear_nmps")
+    wl, wr = track[:n1, 4], track[:n1, 5]
+    node = np.column_stack([track[:n1, :4], ref_n[:, 0], -(wr - margin_m), wl - margin_m,
+                            ref_n[:, 1:]])
+    stage = np.column_stack([track[n1:, :4], ref_s])
+    # the node blocks, then the stage blocks, each contiguous (Layout.node_p, stage_p)
+    p0, q0 = lay.node_p(0).start, lay.stage_p(0).start
+    P[p0:p0 + n1 * NODE_P] = node.ravel()
+    P[q0:q0 + lay.n * STAGE_P] = stage.ravel()
     return P
