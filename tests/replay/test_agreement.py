@@ -49,7 +49,8 @@ def replayed(short_sim_logs, short_sim_run, thw_reference, tmp_path_factory):
 
 
 def test_replay_reproduces_the_live_commands(replayed):
-    """Measured (200 m, 130 solves): steering median 2e-4 / p95 9e-4 rad ... (docs/replay.md).
+    """Measured (200 m, 116 compared solves): steering median 3.7e-4 / p95 1.0e-3 rad, drive
+    torque 1.9 / 79 N m (the largest at the start, while the two UKFs settle), docs/replay.md.
     What differs between the live and the replayed controller's inputs: the sensor noise
     (the live loop's draws against the logged OxTS channels' own, σ 0.02 m in e, ~1e-3 rad
     in Δφ), s from the plant against s projected from noisy positions, the UKF's estimate
@@ -58,11 +59,11 @@ def test_replay_reproduces_the_live_commands(replayed):
     _, result, _ = replayed
     ag = result.meta["agreement"]
     assert ag["steer_cmd_rad"]["n"] > 100
-    assert ag["steer_cmd_rad"]["median"] < 1.5e-3 and ag["steer_cmd_rad"]["p95"] < 5e-3
-    assert ag["drive_torque_cmd_nm"]["median"] < 60.0
-    assert ag["drive_torque_cmd_nm"]["p95"] < 400.0
-    for axle in ("front", "rear"):
-        assert ag[f"brake_torque_{axle}_cmd_nm"]["p95"] < 400.0
+    assert ag["steer_cmd_rad"]["median"] < 1.2e-3 and ag["steer_cmd_rad"]["p95"] < 3e-3
+    assert ag["drive_torque_cmd_nm"]["median"] < 10.0
+    assert ag["drive_torque_cmd_nm"]["p95"] < 250.0
+    for axle in ("front", "rear"):  # no braking in the first 200 m: both stay off
+        assert ag[f"brake_torque_{axle}_cmd_nm"]["p95"] < 5.0
 
 
 def test_replay_statistics_match_the_live_solves(replayed):
@@ -77,5 +78,5 @@ def test_replay_statistics_match_the_live_solves(replayed):
     # the UKF's estimate, fed the logged signals, follows the live one
     live = sim.samples["mu_front_est"][-1], sim.samples["mu_rear_est"][-1]
     ukf = result.ukf
-    assert ukf["mu_front"].iat[-1] == pytest.approx(live[0], abs=0.02)
-    assert ukf["mu_rear"].iat[-1] == pytest.approx(live[1], abs=0.02)
+    assert ukf["mu_front"].iat[-1] == pytest.approx(live[0], abs=0.02)  # measured 0.006
+    assert ukf["mu_rear"].iat[-1] == pytest.approx(live[1], abs=0.02)  # measured 0.005
