@@ -24,14 +24,14 @@ excess ``(F_x²+F_y²)/(μF_z)² − μ_lim²``), ``J_ü`` (``δ̈², τ̈²`` f
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from functools import cached_property
 
 import casadi as ca
 import numpy as np
 
 from lapkit.model import IX, NU, NX, OUTPUT_NAMES, VehicleModel
-from lapkit.nmpc.settings import NmpcSettings
+from lapkit.nmpc.settings import NmpcSettings, NmpcWeights
 from lapkit.ocp.transcription import GAMMA, sdirk2_residuals
 from lapkit.road import RoadSampler
 from lapkit.vehicle import PowertrainModel, VehicleParams
@@ -42,8 +42,16 @@ ROAD = ("curvature_1pm", "grade_rad", "bank_rad", "dgrade_1pm")
 NODE_P = 10
 #: per-stage parameter block: road at s + γh (4), a_y,ff, τ̇_bf,ref, τ̇_br,ref
 STAGE_P = 7
-#: global block: x0 (NX), u_prev (NU), μ_f, μ_r, τ_bb on, load transfer on, ratio on, ratio r
-GLOBAL_P = NX + NU + 6
+#: the settings a study varies (NmpcSettings.mu_limit, max_sideslip_rad and every
+#: NmpcWeights field), a block of P: the compiled functions do not depend on them, so one
+#: build serves every setting (the horizon's steps stay structural)
+WEIGHT_NAMES = tuple(f.name for f in fields(NmpcWeights))
+SETTING_NAMES = ("mu_limit", "max_sideslip_rad", *WEIGHT_NAMES)
+#: where the settings block starts in P
+SETTINGS_P = NX + NU + 6
+#: global block: x0 (NX), u_prev (NU), μ_f, μ_r, τ_bb on, load transfer on, ratio on,
+#: ratio r, then the settings (SETTING_NAMES)
+GLOBAL_P = SETTINGS_P + len(SETTING_NAMES)
 
 
 NXA = NX + NU  #: stage state: model state and previous input
@@ -146,16 +154,30 @@ class NmpcProblem:
         self.powertrain = PowertrainModel(vehicle.powertrain)
 
     # -- helpers ------------------------------------------------------------------------------
+    @staticmethod
+    def setting(P, name: str):
+        """One entry of the settings block of ``P`` (symbolic or numeric), by name."""
+        return P[SETTINGS_P + SETTING_NAMES.index(name)]
+
+    @staticmethod
+    def weights(P) -> dict:
+        """The cost weights (``NmpcWeights`` field names) and their square roots (``sqrt_*``:
+        the least-squares residuals carry them) from the settings block of ``P``."""
+        w = {name: NmpcProblem.setting(P, name) for name in WEIGHT_NAMES}
+        w.update({f"sqrt_{name}": ca.sqrt(value) for name, value in w.items()})
+        return w
+
     def _model_p(self, P, road, ay):
         """The model's parameter vector from the global block and a road/a_y block."""
         g0 = NX + NU
         mu_f, mu_r, bb_on, lt_on = P[g0], P[g0 + 1], P[g0 + 2], P[g0 + 3]
         return ca.vertcat(mu_f, mu_r, road[0], road[1], road[2], road[3], ay, bb_on, lt_on)
 
-    def node_terms(self, xk, sig, pk, P):
+    def node_terms(self, xk, sig, pk, P, w8=None):
         """Path constraints (``<= 0``), least-squares cost residuals and the model parameters
-        at one node: state ``xk``, slacks ``sig``, node parameter block ``pk``."""
-        s, w8 = self.settings, self.settings.weights
+        at one node: state ``xk``, slacks ``sig``, node parameter block ``pk`` (``w8``: the
+        :meth:`weights` of ``P``, when already built)."""
+        w8 = self.weights(P) if w8 is None else w8
         g0 = NX + NU
         ratio_on, ratio = P[g0 + 4], P[g0 + 5]
         mp = self._model_p(P, pk[0:4], pk[4])
@@ -167,12 +189,13 @@ class NmpcProblem:
         util_r = (out["fx_rear_n"] ** 2 + out["fy_rear_n"] ** 2) / (
             mp[1] * out["fz_rear_n"]) ** 2
         tau_max = self.powertrain.max_drive_torque_function
-        lim2 = s.mu_limit**2
+        lim2 = self.setting(P, "mu_limit") ** 2
+        beta_max = self.setting(P, "max_sideslip_rad")
         path = ca.vertcat(
             e - pk[6] - sig[0],  # <= 0: left bound (soft)
             pk[5] - e - sig[0],  # <= 0: right bound (soft)
-            beta - s.max_sideslip_rad - sig[1],
-            -s.max_sideslip_rad - beta - sig[1],
+            beta - beta_max - sig[1],
+            -beta_max - beta - sig[1],
             util_f - lim2 - sig[2],
             util_r - lim2 - sig[3],
             # engine envelope, softened: its gear-shift steps make a hard linearisation
@@ -181,19 +204,18 @@ class NmpcProblem:
             - sig[4],
             (xk[IX["brake_torque_front_nm"]] - xk[IX["brake_torque_rear_nm"]]) / 3000.0,
         )
-        sq = np.sqrt
         # least-squares residuals: the node cost is their sum of squares (Gauss-Newton needs
-        # them one by one)
+        # them one by one); √w from the settings block
         residual = ca.vertcat(
-            sq(w8.track_bound) * sig[0], sq(w8.sideslip_bound) * sig[1],
-            sq(w8.friction) * sig[2], sq(w8.friction) * sig[3],
-            sq(w8.engine_envelope) * sig[4],
-            sq(w8.lateral_error) * e,
-            sq(w8.slip_angle_front) * out["slip_angle_front_rad"],
-            sq(w8.speed) * (xk[IX["speed_mps"]] - pk[7]),
-            sq(w8.brake_torque) * (xk[IX["brake_torque_front_nm"]] - pk[8]),
-            sq(w8.brake_torque) * (xk[IX["brake_torque_rear_nm"]] - pk[9]),
-            ratio_on * sq(w8.static_brake_ratio) * (  # ratio_on is 0 or 1
+            w8["sqrt_track_bound"] * sig[0], w8["sqrt_sideslip_bound"] * sig[1],
+            w8["sqrt_friction"] * sig[2], w8["sqrt_friction"] * sig[3],
+            w8["sqrt_engine_envelope"] * sig[4],
+            w8["sqrt_lateral_error"] * e,
+            w8["sqrt_slip_angle_front"] * out["slip_angle_front_rad"],
+            w8["sqrt_speed"] * (xk[IX["speed_mps"]] - pk[7]),
+            w8["sqrt_brake_torque"] * (xk[IX["brake_torque_front_nm"]] - pk[8]),
+            w8["sqrt_brake_torque"] * (xk[IX["brake_torque_rear_nm"]] - pk[9]),
+            ratio_on * w8["sqrt_static_brake_ratio"] * (  # ratio_on is 0 or 1
                 xk[IX["brake_torque_front_nm"]] - ratio * xk[IX["brake_torque_rear_nm"]]),
         )
         return path, residual, mp
@@ -201,15 +223,16 @@ class NmpcProblem:
     @cached_property
     def nlp(self) -> dict:
         """``{"x", "p", "f", "g"}`` (in scaled variables) plus bounds ``lbg, ubg, lbw, ubw``."""
-        lay, v, w8 = self.layout, self.vehicle, self.settings.weights
+        lay, v = self.layout, self.vehicle
         n = lay.n
         w_scaled = ca.SX.sym("w", lay.n_w)
         w = w_scaled * ca.DM(self.scale)  # the solvers see O(1) variables
         P = ca.SX.sym("P", lay.n_p)
+        w8 = self.weights(P)
         model = self.model
 
         def node_terms(xk, sig, pk):
-            return self.node_terms(xk, sig, pk, P)
+            return self.node_terms(xk, sig, pk, P, w8)
 
         path_lb, path_ub = np.full(8, -np.inf), np.zeros(8)
         # Row order per stage (what fatrop's block structure expects): the dynamics of the
@@ -231,12 +254,13 @@ class NmpcProblem:
             dt = h * ((1.0 - GAMMA) / model.progress_rate(xik, mp_stage)
                       + GAMMA / model.progress_rate(zk, mp_end))
             accel = (uk - u_before) * model.progress_rate(xk, mp_node) / h
-            residuals += [np.sqrt(h) * node_cost,
-                          np.sqrt(h * w8.steer_accel) * accel[0],
-                          np.sqrt(h * w8.drive_torque_accel) * accel[1],
-                          np.sqrt(h * w8.brake_rate) * (uk[2] - pst[5]),
-                          np.sqrt(h * w8.brake_rate) * (uk[3] - pst[6])]
-            time_terms.append(w8.time * dt)
+            sh = np.sqrt(h)
+            residuals += [sh * node_cost,
+                          sh * w8["sqrt_steer_accel"] * accel[0],
+                          sh * w8["sqrt_drive_torque_accel"] * accel[1],
+                          sh * w8["sqrt_brake_rate"] * (uk[2] - pst[5]),
+                          sh * w8["sqrt_brake_rate"] * (uk[3] - pst[6])]
+            time_terms.append(w8["time"] * dt)
             stage_g = [(w[lay.X(k + 1)] - ca.vertcat(zk, uk)) / _STAGE_STATE_SCALE]
             stage_lb, stage_ub = [np.zeros(NXA)], [np.zeros(NXA)]
             if k == 0:
@@ -258,11 +282,12 @@ class NmpcProblem:
                 path_n, node_cost_n, mp_n = node_terms(zk, w[lay.sigma(n)], pn)
                 xdot = model.time_derivative(zk, uk, mp_n)
                 residuals += [
-                    np.sqrt(h) * node_cost_n,
-                    np.sqrt(h * w8.terminal_sideslip) * (
-                        xdot[IX["sideslip_rad"]] + w8.k_sideslip_1ps * zk[IX["sideslip_rad"]]),
-                    np.sqrt(h * w8.terminal_error) * (
-                        xdot[IX["e_m"]] + w8.k_error_1ps * zk[IX["e_m"]])]
+                    sh * node_cost_n,
+                    sh * w8["sqrt_terminal_sideslip"] * (
+                        xdot[IX["sideslip_rad"]]
+                        + w8["k_sideslip_1ps"] * zk[IX["sideslip_rad"]]),
+                    sh * w8["sqrt_terminal_error"] * (
+                        xdot[IX["e_m"]] + w8["k_error_1ps"] * zk[IX["e_m"]])]
                 stage_g.append(path_n)
                 stage_lb.append(path_lb)
                 stage_ub.append(path_ub)
@@ -382,6 +407,13 @@ def node_positions(s0: float, steps: np.ndarray) -> np.ndarray:
     return s0 + np.concatenate([[0.0], np.cumsum(steps)])
 
 
+def settings_vector(settings: NmpcSettings) -> np.ndarray:
+    """The settings block of ``P`` (``SETTING_NAMES``) of ``settings``."""
+    values = {"mu_limit": settings.mu_limit, "max_sideslip_rad": settings.max_sideslip_rad,
+              **{name: getattr(settings.weights, name) for name in WEIGHT_NAMES}}
+    return np.array([float(values[name]) for name in SETTING_NAMES])
+
+
 def fill_parameters(problem: NmpcProblem, *, x0: np.ndarray, u_prev: np.ndarray, s0: float,
                     mu_front: float, mu_rear: float, road: RoadSampler,
                     margin_m: float) -> np.ndarray:
@@ -394,6 +426,7 @@ def fill_parameters(problem: NmpcProblem, *, x0: np.ndarray, u_prev: np.ndarray,
     ratio = st.static_brake_ratio
     P[g0:g0 + 6] = [mu_front, mu_rear, float(st.tau_bb), float(st.load_transfer),
                     0.0 if ratio is None else 1.0, 0.0 if ratio is None else ratio]
+    P[SETTINGS_P:GLOBAL_P] = settings_vector(st)
     s_nodes = node_positions(s0, problem.steps)
     s_stage = s_nodes[:-1] + GAMMA * problem.steps
     s_all = np.concatenate([s_nodes, s_stage])

@@ -236,14 +236,14 @@ class RealTimeIteration:
         from lapkit.nmpc.problem import GLOBAL_P, NODE_P, STAGE_P
 
         prob = self.problem
-        model, st, veh = prob.model, prob.settings, prob.vehicle
-        w8 = st.weights
+        model, veh = prob.model, prob.vehicle
         nvk = NU + (2 if terminal else 1) * NS
         b = NXQ + nvk
         v = ca.SX.sym("v", b)
         xi, ze = ca.SX.sym("xi", NX), ca.SX.sym("ze", NX)
         mi1, mi2 = ca.SX.sym("mi1", NX, NX), ca.SX.sym("mi2", NX, NX)
         Pg = ca.SX.sym("Pg", GLOBAL_P)  # the global block: node_terms/_model_p index only it
+        w8 = prob.weights(Pg)  # the settings are parameters (one build serves them all)
         pk, pst, pn = ca.SX.sym("pk", NODE_P), ca.SX.sym("pst", STAGE_P), ca.SX.sym("pn", NODE_P)
         h = ca.SX.sym("h")
         su, ss = ca.DM(prob_scale(prob, "u")), ca.DM(prob_scale(prob, "sigma"))
@@ -259,26 +259,26 @@ class RealTimeIteration:
             return res[:NX], res[NX:]
 
         def terms(xi_k, ze_k):
-            path, res, mp_node = prob.node_terms(xk, sig, pk, Pg)
+            path, res, mp_node = prob.node_terms(xk, sig, pk, Pg, w8)
             accel = (uk[:N_PREV] - uprev) * model.progress_rate(xk, mp_node) / h
-            sq = ca.sqrt
-            residuals = [sq(h) * res, sq(h * w8.steer_accel) * accel[0],
-                         sq(h * w8.drive_torque_accel) * accel[1],
-                         sq(h * w8.brake_rate) * (uk[2] - pst[5]),
-                         sq(h * w8.brake_rate) * (uk[3] - pst[6])]
-            time_term = w8.time * h * ((1.0 - GAMMA) / model.progress_rate(xi_k, ps)
-                                       + GAMMA / model.progress_rate(ze_k, pe))
+            sh = ca.sqrt(h)
+            residuals = [sh * res, sh * w8["sqrt_steer_accel"] * accel[0],
+                         sh * w8["sqrt_drive_torque_accel"] * accel[1],
+                         sh * w8["sqrt_brake_rate"] * (uk[2] - pst[5]),
+                         sh * w8["sqrt_brake_rate"] * (uk[3] - pst[6])]
+            time_term = w8["time"] * h * ((1.0 - GAMMA) / model.progress_rate(xi_k, ps)
+                                          + GAMMA / model.progress_rate(ze_k, pe))
             rows = [path, accel[0] / veh.steering.max_accel_radps2]
             if terminal:
                 sig_n = v[NXQ + NU + NS:NXQ + NU + 2 * NS] * ss
-                path_n, res_n, mp_n = prob.node_terms(ze_k, sig_n, pn, Pg)
+                path_n, res_n, mp_n = prob.node_terms(ze_k, sig_n, pn, Pg, w8)
                 xdot = model.time_derivative(ze_k, uk, mp_n)
-                residuals += [sq(h) * res_n,
-                              sq(h * w8.terminal_sideslip) * (
+                residuals += [sh * res_n,
+                              sh * w8["sqrt_terminal_sideslip"] * (
                                   xdot[IX["sideslip_rad"]]
-                                  + w8.k_sideslip_1ps * ze_k[IX["sideslip_rad"]]),
-                              sq(h * w8.terminal_error) * (
-                                  xdot[IX["e_m"]] + w8.k_error_1ps * ze_k[IX["e_m"]])]
+                                  + w8["k_sideslip_1ps"] * ze_k[IX["sideslip_rad"]]),
+                              sh * w8["sqrt_terminal_error"] * (
+                                  xdot[IX["e_m"]] + w8["k_error_1ps"] * ze_k[IX["e_m"]])]
                 rows.append(path_n)
             R = ca.vertcat(*residuals)
             F = ca.vertcat(ze_k, uk[:N_PREV]) / ca.DM(self.scale_X)
