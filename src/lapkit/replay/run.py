@@ -24,13 +24,10 @@ import numpy as np
 import pandas as pd
 
 from lapkit.errors import InputError
-from lapkit.model import INPUT_NAMES, IX, NU, NX, STATE_NAMES
+from lapkit.model import INPUT_NAMES, IX, NU, STATE_NAMES
 from lapkit.replay.adapter import LoggedSignals
-from lapkit.ukf.settings import UKF_STATE_NAMES
+from lapkit.stepping import COMMAND_NAMES
 
-#: Commands compared with the log: the plan's (``*_plan``) against the logged (``*_log``).
-COMMAND_NAMES = ("steer_cmd_rad", "drive_torque_cmd_nm", "brake_torque_front_cmd_nm",
-                 "brake_torque_rear_cmd_nm")
 FEEDBACK_NAMES = ("steer_rad", "drive_torque_nm", "brake_torque_front_nm",
                   "brake_torque_rear_nm", "brake_torque_fl_nm", "brake_torque_fr_nm",
                   "brake_torque_rl_nm", "brake_torque_rr_nm")
@@ -119,161 +116,86 @@ def replay_instants(signals: LoggedSignals, window: np.ndarray, rate_hz: float) 
     return np.unique(rows[window[rows]])
 
 
-# -- the UKF --------------------------------------------------------------------------------------
-def run_ukf(signals: LoggedSignals, road, vehicle, reference, settings: ReplaySettings,
-            t_from: float, t_to: float) -> pd.DataFrame:
-    """The friction UKF over ``[t_from, t_to]`` at ``ukf_rate_hz`` from the logged signals.
-
-    Inputs are the logged actuator feedback (the actual torques, as the simulator's UKF) and
-    the road at the car's ``s``, held as the mean of the step's two ends. Across an invalid
-    stretch the filter stops (rows flagged ``valid`` False) and restarts from the next valid
-    measurement with the last estimate.
-    """
-    from lapkit.sim.loop import PLANT_TUNED_UKF_PSD
+# -- the loop -------------------------------------------------------------------------------------
+def build_stack(nmpc, vehicle, reference, settings: ReplaySettings, *, with_ukf: bool):
+    """The controller side of a replay: the NMPC, the UKF (the simulator's tuning unless
+    given; it also runs under ``--no-ukf``, for the record, but then does not feed the NMPC)
+    and the simulator's low level."""
+    from lapkit.sim.loop import PLANT_TUNED_UKF_PSD, LowLevel, SimSettings
+    from lapkit.sim.plant import PlantSettings
+    from lapkit.stepping import ControlStack
     from lapkit.ukf import FrictionUKF, UkfSettings
 
-    psd = settings.ukf_process_noise_psd or PLANT_TUNED_UKF_PSD
-    ukf = FrictionUKF(vehicle, UkfSettings(process_noise_psd=tuple(psd)))
-    dt = 1.0 / settings.ukf_rate_hz
-    k0, k1 = math.ceil(t_from / dt - 1e-6), math.floor(t_to / dt + 1e-6)
-    times = np.arange(k0, k1 + 1) * dt
-    rows = np.clip(np.searchsorted(signals.t_s, times + 1e-9, side="right") - 1, 0,
-                   len(signals) - 1)
-    valid = signals.valid
-    mu = [vehicle.tyres.mu_front, vehicle.tyres.mu_rear]
-    if settings.mu_init is not None:
-        mu = [settings.mu_init, settings.mu_init]
-    s_at = np.interp(times, signals.t_s, signals.s_m)
-    out = {k: np.full(times.size, np.nan) for k in
-           ("mu_front", "mu_rear", "dfz_n", *(f"var_{n}" for n in UKF_STATE_NAMES))}
-    ok = np.zeros(times.size, bool)
-    prev = None
-    started = False
-    for i, (t, row) in enumerate(zip(times, rows, strict=True)):
-        if not (valid[row] and valid[min(row + 1, len(signals) - 1)]):
-            prev = None
-        else:
-            z = signals.measurement(t)
-            here = {k: float(v[0]) for k, v in road.road(s_at[i]).items()}
-            if prev is None:
-                dfz0 = float(reference.at([s_at[i]], "dfz_n")[0, 0]) if not started else \
-                    ukf.dfz_n
-                ukf.reset(*z, *mu, dfz_n=dfz0)
-                started = True
-                prev = signals.ukf_inputs(t, here, vehicle, dfz_n=ukf.dfz_n)
-            else:
-                w = signals.ukf_inputs(t, here, vehicle, dfz_n=ukf.dfz_n)
-                ukf.step(prev, z, dt, inputs_end=w)
-                prev = w
-            mu = [ukf.mu_front, ukf.mu_rear]
-            ok[i] = True
-        if started:
-            out["mu_front"][i], out["mu_rear"][i] = mu
-            out["dfz_n"][i] = ukf.dfz_n
-            for j, name in enumerate(UKF_STATE_NAMES):
-                out[f"var_{name}"][i] = ukf.P[j, j]
-    return pd.DataFrame({"t_s": times, "s_m": s_at, "valid": ok, **out})
+    mu0 = (vehicle.tyres.mu_front, vehicle.tyres.mu_rear) if settings.mu_init is None \
+        else (settings.mu_init, settings.mu_init)
+    ukf = None
+    if with_ukf:
+        psd = settings.ukf_process_noise_psd or PLANT_TUNED_UKF_PSD
+        ukf = FrictionUKF(vehicle, UkfSettings(process_noise_psd=tuple(psd)))
+    low = LowLevel(vehicle, PlantSettings(),
+                   SimSettings(lead_actuator_lags=settings.lead_actuator_lags))
+    return ControlStack(nmpc, low, reference, ukf=ukf, adaptive=settings.ukf, mu_init=mu0,
+                        ukf_dt_s=1.0 / settings.ukf_rate_hz)
 
 
-def friction_used(ukf: pd.DataFrame | None, t_s: float, default: tuple[float, float]
-                  ) -> tuple[float, float]:
-    """The UKF's latest estimate strictly before ``t_s`` (the online order: the NMPC at an
-    instant uses what the UKF knew before it), else ``default``."""
-    if ukf is None or ukf.empty:
-        return default
-    k = int(np.searchsorted(ukf["t_s"].to_numpy(), t_s - 1e-9, side="left")) - 1
-    if k < 0 or not np.isfinite(ukf["mu_front"].iat[k]):
-        return default
-    return float(ukf["mu_front"].iat[k]), float(ukf["mu_rear"].iat[k])
+def replay_loop(signals: LoggedSignals, nmpc, vehicle, reference, road,
+                settings: ReplaySettings, instants: np.ndarray, *, with_ukf: bool,
+                progress: Callable[[dict], None] | None = None):
+    """The stepping loop (:func:`lapkit.stepping.run_loop`) over the log from ``t = 0`` to the
+    last instant (+ the lookahead, so the last plan takes effect), planning at ``instants``;
+    returns the :class:`~lapkit.stepping.ControlStack` with what it did."""
+    from lapkit.replay.source import LogSource
+    from lapkit.stepping import LoopRates, run_loop
+
+    stack = build_stack(nmpc, vehicle, reference, settings, with_ukf=with_ukf)
+    t_end = float(signals.t_s[instants[-1]]) + nmpc.settings.lookahead_s
+    source = LogSource(signals, vehicle, road, reference, instants=instants, t_end_s=t_end,
+                       rate_hz=settings.rate_hz)
+    rates = LoopRates(dt_s=0.002, nmpc_hz=settings.rate_hz, ukf_hz=settings.ukf_rate_hz,
+                      lowlevel_hz=100.0)
+    t_first = float(signals.t_s[instants[0]])
+    wall0 = time.perf_counter()
+    total = len(instants)
+
+    def report(t: float) -> None:
+        done = sum(1 for r in stack.solves)
+        progress({"done": done, "total": total, "t_s": t, "log_s": max(t - t_first, 0.0),
+                  "wall_s": time.perf_counter() - wall0})
+
+    run_loop(source, stack, rates, max_ticks=int(t_end / rates.dt_s) + 1,
+             progress=report if progress is not None else None)
+    return stack
 
 
-# -- the NMPC -------------------------------------------------------------------------------------
-def _command_targets(nmpc, s_m: float) -> tuple[np.ndarray, np.ndarray]:
-    cmd = nmpc.command(s_m)
-    x = np.zeros(NX)
-    for name in STATE_NAMES[7:]:
-        x[IX[name]] = cmd[name]
-    return x, np.array([cmd[name] for name in INPUT_NAMES])
+def logged_at_commands(solves: pd.DataFrame, signals: LoggedSignals) -> pd.DataFrame:
+    """What the car logged when each plan took effect (``t_cmd_s``): its commands and the
+    actuator feedback, beside the plan's (NaN where no plan took effect)."""
+    t = solves["t_cmd_s"].to_numpy(dtype=float) if "t_cmd_s" in solves \
+        else np.full(len(solves), np.nan)
+    ok = np.isfinite(t)
+    rows = np.array([signals.row_at(v) for v in t[ok]], dtype=int)
+    cols = {}
+    for name in COMMAND_NAMES:
+        cols[f"{name}_log"] = _pick(signals.commands[name], rows, ok)
+    for name in FEEDBACK_NAMES:
+        cols[f"{name}_fb"] = _pick(signals.feedback[name], rows, ok)
+    return pd.DataFrame(cols, index=solves.index)
 
 
-def replay_nmpc(signals: LoggedSignals, nmpc, instants: np.ndarray, vehicle, *,
-                ukf: pd.DataFrame | None, settings: ReplaySettings,
-                progress: Callable[[dict], None] | None = None
-                ) -> tuple[list[dict], list[np.ndarray]]:
-    """The NMPC at every instant (session rows): per-solve rows and the plans (each
-    ``(N+1, 1 + NX + NU)``: s, states, inputs with NaN on the last node)."""
-    from lapkit.sim.loop import actuator_command
-    from lapkit.sim.plant import PlantSettings
-    from lapkit.vehicle.powertrain import PowertrainModel
-
-    ps = PlantSettings()
-    lags = np.array([ps.steer_lag_s, ps.drive_lag_s, ps.brake_lag_s, ps.brake_lag_s]) \
-        if settings.lead_actuator_lags else None
-    pt = PowertrainModel(vehicle.powertrain)
-    mu_default = (vehicle.tyres.mu_front, vehicle.tyres.mu_rear)
-    if settings.mu_init is not None:
-        mu_default = (settings.mu_init, settings.mu_init)
-    lookahead = nmpc.settings.lookahead_s
-    rows, plans = [], []
-    wall_start = time.perf_counter()
-    for n, i in enumerate(instants):
-        t = float(signals.t_s[i])
-        s = float(signals.s_m[i])
-        mu_f, mu_r = friction_used(ukf, t, mu_default) if settings.ukf else mu_default
-        row = {"t_s": t, "s_m": s, "lap": signals.lap[i], "mu_front_used": mu_f,
-               "mu_rear_used": mu_r}
-        reason = signals.reason[i]
-        if reason:
-            row.update(status=f"skipped_{reason}", success=False, skipped=True, iterations=0,
-                       plan_wall_ms=math.nan, plan_cpu_ms=math.nan, backend_ms=math.nan,
-                       preparation_ms=math.nan, objective=math.nan, s0_m=math.nan)
-            plan = None
-        else:
-            x = signals.measured_state(i)
-            w0, c0 = time.perf_counter(), time.process_time()
-            res = nmpc.plan(x, s, mu_f, mu_r)
-            wall, cpu = time.perf_counter() - w0, time.process_time() - c0
-            row.update(status=res.status, success=bool(res.success), skipped=False,
-                       iterations=int(res.iterations), plan_wall_ms=1e3 * wall,
-                       plan_cpu_ms=1e3 * cpu, backend_ms=1e3 * res.solve_time_s,
-                       preparation_ms=1e3 * res.preparation_time_s,
-                       objective=float(res.objective), s0_m=float(res.s0_m))
-            plan = np.column_stack([res.s_nodes_m, res.states,
-                                    np.vstack([res.inputs, np.full((1, NU), np.nan)])]) \
-                if res.success else None
-        # the plan in force when it takes effect, at the car's s then, against the log
-        j = signals.row_at(t + lookahead)
-        row["t_cmd_s"] = float(signals.t_s[j])
-        row["s_cmd_m"] = s_cmd = float(signals.s_m[j])
-        if np.isfinite(s_cmd) and nmpc.calls:
-            xt, ut = _command_targets(nmpc, s_cmd)
-            omega = 0.5 * (signals.omega_rl_radps[j] + signals.omega_rr_radps[j])
-            if not np.isfinite(omega):
-                omega = signals.speed_mps[j] / vehicle.tyres.radius_m
-            gear = signals.gear[j]
-            gear = int(gear) if np.isfinite(gear) and gear >= 1 else \
-                int(pt.select_gear(max(omega, 0.1))[0])
-            cmd = actuator_command(vehicle, pt, xt, ut, gear=gear, omega_rear=float(omega),
-                                   lags_s=lags)
-            for name in COMMAND_NAMES:
-                row[f"{name}_plan"] = cmd[name]
-        else:
-            for name in COMMAND_NAMES:
-                row[f"{name}_plan"] = math.nan
-        for name in COMMAND_NAMES:
-            row[f"{name}_log"] = float(signals.commands[name][j])
-        for name in FEEDBACK_NAMES:
-            row[f"{name}_fb"] = float(signals.feedback[name][j])
-        rows.append(row)
-        plans.append(plan)
-        if progress is not None:
-            elapsed = time.perf_counter() - wall_start
-            progress({"done": n + 1, "total": len(instants), "t_s": t,
-                      "log_s": t - float(signals.t_s[instants[0]]), "wall_s": elapsed})
-    return rows, plans
+def _pick(values: np.ndarray, rows: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    out = np.full(ok.size, np.nan)
+    out[ok] = values[rows]
+    return out
 
 
 # -- prediction error -----------------------------------------------------------------------------
+def plan_matrix(arrays) -> np.ndarray:
+    """A plan ``(s_nodes, states, inputs)`` as one ``(N+1, 1 + NX + NU)`` array (inputs NaN
+    on the last node)."""
+    s_nodes, states, inputs = arrays
+    return np.column_stack([s_nodes, states, np.vstack([inputs, np.full((1, NU), np.nan)])])
+
+
 def prediction_errors(solves: pd.DataFrame, plans: list[np.ndarray | None],
                       signals: LoggedSignals, distances_m) -> pd.DataFrame:
     """Plan minus what the car did at ``s0 + d`` for each distance ``d`` (NaN where the plan

@@ -18,12 +18,13 @@ from lapkit.replay.adapter import LoggedSignals, signals_from_session
 from lapkit.replay.run import (
     ReplayResult,
     ReplaySettings,
+    logged_at_commands,
+    plan_matrix,
     plans_table,
     prediction_errors,
     replay_instants,
-    replay_nmpc,
+    replay_loop,
     replay_window,
-    run_ukf,
 )
 from lapkit.replay.stats import PAPER, grouped_statistics, solve_statistics, turn_labels
 
@@ -72,10 +73,27 @@ def split_segments(instants: np.ndarray, t_s: np.ndarray, workers: int, warmup_s
     return out
 
 
-def _segment_worker(job: dict) -> tuple[list[dict], list]:
-    """Worker process: rebuild what a segment needs from files and replay its instants."""
+def ukf_frame(stack) -> pd.DataFrame:
+    """The UKF's steps: time, whether it had valid signals, μ̂, dF_z and the covariance's
+    diagonal (``var_<state>``)."""
+    from lapkit.ukf.settings import UKF_STATE_NAMES
+
+    rows = stack.ukf_rows
+    frame = pd.DataFrame({"t_s": rows["t_s"], "valid": rows["valid"],
+                          "mu_front": rows["mu_front_est"], "mu_rear": rows["mu_rear_est"],
+                          "dfz_n": rows["dfz_n"]})
+    var = np.array(stack.ukf_variances).reshape(-1, len(UKF_STATE_NAMES))
+    for j, name in enumerate(UKF_STATE_NAMES):
+        frame[f"var_{name}"] = var[:, j]
+    return frame
+
+
+def _segment_worker(job: dict) -> tuple[list[dict], list, pd.DataFrame]:
+    """Worker process: rebuild what a segment needs from files and replay its instants
+    (the UKF from the session's start, so that it is the serial run's)."""
     from lapkit.ingest.session import Session
     from lapkit.reference import Reference
+    from lapkit.road import RoadSampler
     from lapkit.vehicle import resolve_vehicle
 
     session = Session.load(job["session"])
@@ -83,10 +101,11 @@ def _segment_worker(job: dict) -> tuple[list[dict], list]:
     vehicle = resolve_vehicle(job["vehicle"])
     signals = signals_from_session(session, source=job["session"])
     nmpc = build_nmpc(vehicle, session.track, reference, job["settings"])
-    rows, plans = replay_nmpc(signals, nmpc, job["instants"], vehicle, ukf=job["ukf"],
-                              settings=job["settings"])
+    stack = replay_loop(signals, nmpc, vehicle, reference,
+                        RoadSampler(session.track, reference), job["settings"],
+                        job["instants"], with_ukf=job["with_ukf"])
     warm = job["warmup"]
-    return rows[warm:], plans[warm:]
+    return stack.solves[warm:], stack.plan_arrays[warm:], ukf_frame(stack)
 
 
 def replay_session(session, reference, vehicle, settings: ReplaySettings, *,
@@ -100,6 +119,8 @@ def replay_session(session, reference, vehicle, settings: ReplaySettings, *,
     with :data:`WARMUP_S` of warm-up solves that are discarded); they reload the session,
     reference and vehicle from ``session_path``, ``reference_path`` and ``vehicle_spec``.
     """
+    from lapkit.road import RoadSampler
+
     source = str(session_path or "session")
     check_reference(session, reference, str(reference_path or "reference"))
     signals: LoggedSignals = signals_from_session(session, source=source)
@@ -108,7 +129,7 @@ def replay_session(session, reference, vehicle, settings: ReplaySettings, *,
     if instants.size == 0:
         raise InputError("no replay instant in the chosen window", source=source)
     warn = []
-    if settings.ukf and not signals.has_can:
+    if not signals.has_can:
         mu = settings.mu_init if settings.mu_init is not None else \
             f"{vehicle.tyres.mu_front}/{vehicle.tyres.mu_rear}"
         warn.append(f"{source}: no CAN actuator channels; the UKF needs the logged steering "
@@ -116,34 +137,35 @@ def replay_session(session, reference, vehicle, settings: ReplaySettings, *,
                     "columns are empty")
         settings = replace(settings, ukf=False)
     wall0 = time.perf_counter()
-    from lapkit.road import RoadSampler
-
-    road = RoadSampler(session.track, reference)
-    t_from = float(signals.t_s[window][0])
-    t_to = float(signals.t_s[window][-1])
-    # the UKF runs from the session's start, as the car would have run it
-    ukf = run_ukf(signals, road, vehicle, reference, settings, 0.0, t_to) \
-        if settings.ukf else None
-    ukf_wall = time.perf_counter() - wall0
     if workers <= 1:
         ctl = nmpc or build_nmpc(vehicle, session.track, reference, settings)
-        rows, plans = replay_nmpc(signals, ctl, instants, vehicle, ukf=ukf,
-                                  settings=settings, progress=progress)
+        stack = replay_loop(signals, ctl, vehicle, reference,
+                            RoadSampler(session.track, reference), settings, instants,
+                            with_ukf=signals.has_can, progress=progress)
+        rows, arrays, ukf = stack.solves, stack.plan_arrays, ukf_frame(stack)
     else:
-        rows, plans = _parallel(signals, instants, ukf, settings, workers, session_path,
-                                reference_path, vehicle_spec, progress)
-    nmpc_wall = time.perf_counter() - wall0 - ukf_wall
+        rows, arrays, ukf = _parallel(signals, instants, settings, workers, session_path,
+                                      reference_path, vehicle_spec, progress)
+    wall = time.perf_counter() - wall0
     solves = pd.DataFrame(rows)
     solves.insert(0, "solve", np.arange(len(solves)))
-    solves = pd.concat([solves, prediction_errors(solves, plans, signals,
-                                                  settings.prediction_distances_m)], axis=1)
+    for name, ms in (("solve_time_s", "backend_ms"), ("plan_wall_s", "plan_wall_ms"),
+                     ("plan_cpu_s", "plan_cpu_ms"), ("preparation_s", "preparation_ms")):
+        solves[ms] = 1e3 * solves.pop(name)
+    solves["lap"] = signals.lap[instants]
+    plans = [plan_matrix(a) if a is not None and ok else None
+             for a, ok in zip(arrays, solves["success"], strict=True)]
+    solves = pd.concat([solves, logged_at_commands(solves, signals),
+                        prediction_errors(solves, plans, signals,
+                                          settings.prediction_distances_m)], axis=1)
     solves["turn"] = turn_labels(np.mod(solves["s_m"], session.track.length_m),
                                  session.meta.get("turns_m", {}))
     plans_df = plans_table(plans, solves["solve"].to_numpy())
-    if ukf is not None:
+    t_from = float(signals.t_s[instants[0]])
+    if not ukf.empty:
         ukf = ukf[ukf["t_s"] >= t_from - 1e-9].reset_index(drop=True)
-    log_s = float(signals.t_s[instants[-1]] - signals.t_s[instants[0]]) + 1.0 / settings.rate_hz
-    wall = time.perf_counter() - wall0
+        ukf.insert(1, "s_m", np.interp(ukf["t_s"], signals.t_s, signals.s_m))
+    log_s = float(signals.t_s[instants[-1]] - t_from) + 1.0 / settings.rate_hz
     meta = {
         "settings": settings.to_dict(), "workers": workers,
         "vehicle": vehicle.name, "track": session.track.name,
@@ -154,7 +176,7 @@ def replay_session(session, reference, vehicle, settings: ReplaySettings, *,
         "session": {"path": str(session_path) if session_path else None,
                     "sources": [s.get("sha256") for s in session.meta.get("sources", [])],
                     "duration_s": session.meta.get("duration_s")},
-        "log_seconds": log_s, "wall_s": wall, "ukf_wall_s": ukf_wall, "nmpc_wall_s": nmpc_wall,
+        "log_seconds": log_s, "wall_s": wall,
         "real_time_factor": log_s / wall if wall > 0 else math.nan,
         "has_can": signals.has_can, "warnings": warn,
         "paper": PAPER,
@@ -167,8 +189,7 @@ def replay_session(session, reference, vehicle, settings: ReplaySettings, *,
     meta["agreement"] = command_agreement(solves)
     for text in warn:
         warnings.warn(text, ReplayWarning, stacklevel=2)
-    return ReplayResult(solves=solves, plans=plans_df,
-                        ukf=ukf if ukf is not None else pd.DataFrame(), meta=meta)
+    return ReplayResult(solves=solves, plans=plans_df, ukf=ukf, meta=meta)
 
 
 def command_agreement(solves: pd.DataFrame) -> dict:
@@ -184,7 +205,7 @@ def command_agreement(solves: pd.DataFrame) -> dict:
     return out
 
 
-def _parallel(signals, instants, ukf, settings, workers, session_path, reference_path,
+def _parallel(signals, instants, settings, workers, session_path, reference_path,
               vehicle_spec, progress):
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
@@ -195,19 +216,18 @@ def _parallel(signals, instants, ukf, settings, workers, session_path, reference
     segments = split_segments(instants, signals.t_s, workers, WARMUP_S)
     jobs = [{"session": str(session_path), "reference": str(reference_path),
              "vehicle": vehicle_spec, "settings": settings, "instants": seg, "warmup": warm,
-             "ukf": ukf} for seg, warm in segments]
-    rows, plans = [], []
+             "with_ukf": signals.has_can} for seg, warm in segments]
+    rows, arrays, ukf = [], [], pd.DataFrame()
     ctx = multiprocessing.get_context("spawn")
+    t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=len(jobs), mp_context=ctx) as pool:
-        done = 0
-        t0 = time.perf_counter()
-        for seg_rows, seg_plans in pool.map(_segment_worker, jobs):
+        for seg_rows, seg_arrays, seg_ukf in pool.map(_segment_worker, jobs):
             rows.extend(seg_rows)
-            plans.extend(seg_plans)
-            done += len(seg_rows)
+            arrays.extend(seg_arrays)
+            ukf = seg_ukf  # the last segment's UKF ran from the start to the end
             if progress is not None:
-                progress({"done": done, "total": len(instants),
+                progress({"done": len(rows), "total": len(instants),
                           "t_s": seg_rows[-1]["t_s"] if seg_rows else 0.0,
-                          "log_s": done / settings.rate_hz,
+                          "log_s": len(rows) / settings.rate_hz,
                           "wall_s": time.perf_counter() - t0})
-    return rows, plans
+    return rows, arrays, ukf

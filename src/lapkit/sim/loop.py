@@ -25,15 +25,12 @@ import numpy as np
 
 from lapkit.model import IX, NX, STATE_NAMES
 from lapkit.model.wheel_speed import rear_wheel_speed
-from lapkit.plans import PlansInForce
+from lapkit.road import RoadSampler
 from lapkit.sim.friction import FrictionProfile, constant
 from lapkit.sim.plant import NPP, PP, PX, CompiledStep, Plant, PlantSettings
+from lapkit.stepping import ControlStack, LoopRates, run_loop
 from lapkit.ukf.settings import UKF_INPUT_NAMES
 from lapkit.vehicle.powertrain import PowertrainModel
-
-STATUS_CODES = {"Solve_Succeeded": 0, "Solved_To_Acceptable_Level": 1,
-                "Maximum_Iterations_Exceeded": 2, "Infeasible_Problem_Detected": 3,
-                "Restoration_Failed": 4}
 
 
 @dataclass(frozen=True)
@@ -109,19 +106,6 @@ class SimResult:
     meta: dict
 
 
-class Rates:
-    """Integer tick counts of each layer on the plant's step."""
-
-    def __init__(self, s: SimSettings) -> None:
-        def ticks(rate):
-            n = round(1.0 / (rate * s.plant_dt_s))
-            if abs(n * rate * s.plant_dt_s - 1.0) > 1e-6:
-                raise ValueError(f"rate {rate} Hz is not a multiple of the plant step")
-            return n
-        self.nmpc, self.ukf = ticks(s.nmpc_rate_hz), ticks(s.ukf_rate_hz)
-        self.low, self.log = ticks(s.lowlevel_rate_hz), ticks(s.log_rate_hz)
-
-
 class LowLevel:
     """Gear logic, engine envelope, actuator targets (100 Hz)."""
 
@@ -136,10 +120,15 @@ class LowLevel:
         self.last_shift_t = -1e9
 
     def command(self, x_target: np.ndarray, u_target: np.ndarray, omega_rear: float,
-                t: float) -> dict:
-        want = int(self.pt.select_gear(max(omega_rear, 0.1))[0])
-        if want != self.gear and t - self.last_shift_t >= self.min_shift:
-            self.gear, self.last_shift_t = want, t
+                t: float, gear: int | None = None) -> dict:
+        """Commands at time ``t``; the gear from the shift logic, or ``gear`` when the car's
+        is known (a log)."""
+        if gear is not None:
+            self.gear = gear
+        else:
+            want = int(self.pt.select_gear(max(omega_rear, 0.1))[0])
+            if want != self.gear and t - self.last_shift_t >= self.min_shift:
+                self.gear, self.last_shift_t = want, t
         return actuator_command(self.v, self.pt, x_target, u_target, gear=self.gear,
                                 omega_rear=omega_rear, lags_s=self.lags if self.lead else None)
 
@@ -166,25 +155,6 @@ def actuator_command(vehicle, powertrain: PowertrainModel, x_target: np.ndarray,
             "brake_torque_front_cmd_nm": bf, "brake_torque_rear_cmd_nm": br,
             "gear": gear, "engine_torque_cmd_nm": drive / (ratio * eff),
             "engine_speed_radps": max(omega_rear, 0.0) * ratio}
-
-
-class Road:
-    """Dense tables of the track (np.interp is far cheaper than a spline call per step)."""
-
-    FIELDS = ("curvature_1pm", "grade_rad", "bank_rad", "dgrade_1pm")
-
-    def __init__(self, track, reference=None, step_m: float = 0.25) -> None:
-        self.track = track
-        self.L = track.length_m
-        self.s = np.linspace(0.0, self.L, int(self.L / step_m) + 1)
-        self.tab = np.column_stack(track.at(self.s, *self.FIELDS))
-        self.ay = (reference.at(self.s, "ay_mps2")[:, 0] if reference is not None
-                   else np.zeros_like(self.s))
-
-    def at(self, s: float) -> tuple[float, float, float, float, float]:
-        sw = s % self.L
-        vals = [float(np.interp(sw, self.s, self.tab[:, j])) for j in range(4)]
-        return (*vals, float(np.interp(sw, self.s, self.ay)))
 
 
 def model_state(xp: np.ndarray) -> np.ndarray:
@@ -217,12 +187,151 @@ def record_sample(samples: dict[str, list], t: float, cmd: dict, xp: np.ndarray,
         samples.setdefault(key, []).append(value)
 
 
+class PlantSource:
+    """The four-wheel plant as the stepping loop's source (:mod:`lapkit.stepping`): truth
+    plus seeded sensor noise in, the low level's commands applied through the actuator lags,
+    one 100 Hz sample recorded per log tick."""
+
+    drives = True
+
+    def __init__(self, vehicle, track, reference, st: SimSettings, ps: PlantSettings,
+                 friction: FrictionProfile) -> None:
+        self.vehicle, self.st, self.friction = vehicle, st, friction
+        self.plant = Plant(vehicle, ps)
+        self._step = CompiledStep(self.plant)
+        self._axle_torques = self.plant.f_axle_torques
+        self.road = RoadSampler(track, reference)
+        self.rng = np.random.default_rng(st.seed)
+        self.L = track.length_m
+        self.end_s = st.s0_m + (st.distance_m if st.distance_m is not None
+                                else st.laps * self.L)
+        self.log_every = round(1.0 / (st.log_rate_hz * st.plant_dt_s))
+        self.xp = self._flying_start(reference)
+        self.p = np.zeros(NPP)
+        self.command: dict | None = None
+        self.samples: dict[str, list] = {}
+        self.ukf_truth: dict[str, list] = {"mu_front_true": [], "mu_rear_true": []}
+        self.tick = 0
+        self._here_s = math.nan
+        self._here: dict[str, float] = {}
+
+    def _flying_start(self, reference) -> np.ndarray:
+        """The reference's state at ``s0`` as the plant's."""
+        st, vehicle = self.st, self.vehicle
+        xr = reference.states_at([st.s0_m])[0]
+        xp = np.zeros(len(PX))
+        V0, b0 = xr[IX["speed_mps"]], xr[IX["sideslip_rad"]]
+        xp[PX["vx_mps"]], xp[PX["vy_mps"]] = V0 * math.cos(b0), V0 * math.sin(b0)
+        xp[PX["yaw_rate_radps"]] = xr[IX["yaw_rate_radps"]]
+        xp[PX["s_m"]] = st.s0_m
+        xp[PX["e_m"]] = xr[IX["e_m"]]
+        xp[PX["dpsi_rad"]] = xr[IX["dphi_rad"]] - b0
+        for w in ("fl", "fr", "rl", "rr"):
+            xp[PX[f"omega_{w}_radps"]] = V0 * math.cos(b0) / vehicle.tyres.radius_m
+        xp[PX["dfz_n"]] = xr[IX["dfz_n"]]
+        for name in STATE_NAMES[7:]:
+            xp[PX[name]] = xr[IX[name]]
+        self._dfz0 = float(xr[IX["dfz_n"]])
+        return xp
+
+    def road_here(self) -> dict[str, float]:
+        """The road (and feed-forward a_y) at the car's s, sampled once per tick."""
+        s = float(self.xp[PX["s_m"]])
+        if s != self._here_s:
+            self._here = {k: float(v[0]) for k, v in self.road.road(s).items()}
+            self._here_s = s
+        return self._here
+
+    # -- the Source protocol -------------------------------------------------------------------
+    def s_m(self, t_s: float | None = None) -> float:
+        return float(self.xp[PX["s_m"]])
+
+    def ukf_start(self):
+        xp = self.xp
+        return (float(xp[PX["yaw_rate_radps"]]), math.hypot(xp[PX["vx_mps"]], xp[PX["vy_mps"]]),
+                math.atan2(xp[PX["vy_mps"]], xp[PX["vx_mps"]]), self._dfz0)
+
+    def plan_wanted(self, t_s: float) -> bool:
+        return True
+
+    def _measure(self, dfz_n: float) -> np.ndarray:
+        """The controller's 11 states from the plant, with the sensors' noise."""
+        xp, nz, rng = self.xp, self.st.noise, self.rng
+        x = model_state(xp)
+        if self.st.rear_wheel_speed == "load-weighted":
+            road = self.road_here()
+            x[IX["rear_wheel_speed_radps"]] = rear_wheel_speed(
+                xp[PX["omega_rl_radps"]], xp[PX["omega_rr_radps"]], self.vehicle,
+                yaw_rate_radps=x[IX["yaw_rate_radps"]], speed_mps=x[IX["speed_mps"]],
+                dfz_n=dfz_n, curvature_1pm=road["curvature_1pm"], grade_rad=road["grade_rad"],
+                bank_rad=road["bank_rad"], dgrade_1pm=road["dgrade_1pm"],
+                roll_front_share=self.plant.roll_front)
+        for name, sigma in (("yaw_rate_radps", nz.yaw_rate_radps), ("speed_mps", nz.speed_mps),
+                            ("sideslip_rad", nz.sideslip_rad), ("e_m", nz.position_m),
+                            ("dphi_rad", nz.angle_rad),
+                            ("rear_wheel_speed_radps", nz.wheel_speed_radps)):
+            x[IX[name]] += sigma * rng.standard_normal()
+        return x
+
+    def nmpc_state(self, t_s: float, dfz_n: float):
+        return self._measure(dfz_n), ""
+
+    def ukf_signals(self, t_s: float, dfz_n: float):
+        xm = self._measure(dfz_n)
+        xp = self.xp
+        if self.st.ukf_actual_torques and self.command is not None:
+            torques = np.asarray(self._axle_torques(xp, self.p)).ravel()
+        else:
+            torques = xp[[PX["drive_torque_nm"], PX["brake_torque_front_nm"],
+                          PX["brake_torque_rear_nm"]]]
+        road = self.road_here()
+        values = {"rear_wheel_speed_radps": xm[IX["rear_wheel_speed_radps"]],
+                  "e_m": xm[IX["e_m"]], "dphi_rad": xm[IX["dphi_rad"]],
+                  "steer_rad": xp[PX["steer_rad"]]
+                  + self.st.noise.steer_rad * self.rng.standard_normal(),
+                  "drive_torque_nm": torques[0], "brake_torque_front_nm": torques[1],
+                  "brake_torque_rear_nm": torques[2], **road}
+        w = np.array([values[name] for name in UKF_INPUT_NAMES])
+        z = xm[[IX["yaw_rate_radps"], IX["speed_mps"], IX["sideslip_rad"]]]
+        mu_f, mu_r = self.friction.at(self.s_m())
+        self.ukf_truth["mu_front_true"].append(mu_f)
+        self.ukf_truth["mu_rear_true"].append(mu_r)
+        return w, z
+
+    def low_level_inputs(self, t_s: float):
+        return 0.5 * (self.xp[PX["omega_rl_radps"]] + self.xp[PX["omega_rr_radps"]]), None
+
+    def apply(self, t_s: float, command: dict) -> None:
+        self.command = command
+
+    def advance(self, t_s: float, stack) -> bool:
+        xp, cmd, p = self.xp, self.command, self.p
+        road = self.road_here()
+        mu_f, mu_r = self.friction.at(self.s_m())
+        values = {"mu_front": mu_f, "mu_rear": mu_r, **road, **cmd}
+        for name, i in PP.items():
+            p[i] = values[name]
+        if self.tick % self.log_every == 0:
+            ukf = stack.ukf
+            record_sample(self.samples, t_s, cmd, xp, p, mu_front_est=ukf.mu_front,
+                          mu_rear_est=ukf.mu_rear, mu_front_ctl=stack.mu_ctl[0],
+                          mu_rear_ctl=stack.mu_ctl[1])
+        if self.s_m() >= self.end_s:
+            return False
+        self.xp = self._step(xp, p, self.st.plant_dt_s)
+        if not np.all(np.isfinite(self.xp)):
+            raise RuntimeError(f"plant state became non-finite at t = {t_s:.3f} s")
+        self.tick += 1
+        return True
+
+
 def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None = None, *,
                          friction: FrictionProfile | None = None,
                          plant_settings: PlantSettings | None = None,
                          progress: Callable[[dict], None] | None = None,
                          nmpc=None) -> SimResult:
-    """Drive ``settings.laps`` laps (or ``distance_m``) of ``track`` with the NMPC (+ UKF)."""
+    """Drive ``settings.laps`` laps (or ``distance_m``) of ``track`` with the NMPC (+ UKF):
+    the stepping loop (:func:`lapkit.stepping.run_loop`) with the plant as its source."""
     from lapkit.nmpc import Nmpc, NmpcSettings
     from lapkit.ukf import FrictionUKF, UkfSettings
 
@@ -233,168 +342,71 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
         raise ValueError("rear_wheel_speed must be 'load-weighted' or 'mean'")
     ps = plant_settings or PlantSettings(dt_s=st.plant_dt_s)
     friction = friction or constant(vehicle.tyres.mu_front, vehicle.tyres.mu_rear, "nominal")
-    plant = Plant(vehicle, ps)
-    step = CompiledStep(plant)
-    axle_torques = plant.f_axle_torques
-    rates = Rates(st)
-    road = Road(track, reference)
-    low = LowLevel(vehicle, ps, st)
+    source = PlantSource(vehicle, track, reference, st, ps, friction)
     ctl = nmpc or Nmpc(vehicle, track, reference, NmpcSettings(mu_limit=st.mu_limit),
                        config=st.solver)
-    rng = np.random.default_rng(st.seed)
-    nz = st.noise
-    dt = st.plant_dt_s
-    L = track.length_m
-
-    # initial state: the reference at s0 (a flying start)
-    xr = reference.states_at([st.s0_m])[0]
-    xp = np.zeros(len(PX))
-    V0, b0 = xr[IX["speed_mps"]], xr[IX["sideslip_rad"]]
-    xp[PX["vx_mps"]], xp[PX["vy_mps"]] = V0 * math.cos(b0), V0 * math.sin(b0)
-    xp[PX["yaw_rate_radps"]] = xr[IX["yaw_rate_radps"]]
-    xp[PX["s_m"]] = st.s0_m
-    xp[PX["e_m"]] = xr[IX["e_m"]]
-    xp[PX["dpsi_rad"]] = xr[IX["dphi_rad"]] - b0
-    for w in ("fl", "fr", "rl", "rr"):
-        xp[PX[f"omega_{w}_radps"]] = V0 * math.cos(b0) / vehicle.tyres.radius_m
-    xp[PX["dfz_n"]] = xr[IX["dfz_n"]]
-    for name in STATE_NAMES[7:]:
-        xp[PX[name]] = xr[IX[name]]
-
-    mu_f0 = vehicle.tyres.mu_front if st.mu_init is None else st.mu_init
-    mu_r0 = vehicle.tyres.mu_rear if st.mu_init is None else st.mu_init
     ukf_kw = {}
     if st.ukf_process_noise_psd is not None:
         ukf_kw["process_noise_psd"] = tuple(st.ukf_process_noise_psd)
     if st.ukf_initial_friction_variance is not None:
         ukf_kw["initial_friction_variance"] = float(st.ukf_initial_friction_variance)
-    ukf = FrictionUKF(vehicle, UkfSettings(**ukf_kw))
-    ukf.reset(xp[PX["yaw_rate_radps"]], V0, b0, mu_f0, mu_r0, dfz_n=float(xr[IX["dfz_n"]]))
-    mu_ctl = [mu_f0, mu_r0]
-
-    end_s = st.s0_m + (st.distance_m if st.distance_m is not None else st.laps * L)
+    mu0 = (vehicle.tyres.mu_front if st.mu_init is None else st.mu_init,
+           vehicle.tyres.mu_rear if st.mu_init is None else st.mu_init)
+    rates = LoopRates(dt_s=st.plant_dt_s, nmpc_hz=st.nmpc_rate_hz, ukf_hz=st.ukf_rate_hz,
+                      lowlevel_hz=st.lowlevel_rate_hz)
+    stack = ControlStack(ctl, LowLevel(vehicle, ps, st), reference,
+                         ukf=FrictionUKF(vehicle, UkfSettings(**ukf_kw)),
+                         adaptive=st.controller == "adaptive", mu_init=mu0,
+                         ukf_dt_s=rates.every(st.ukf_rate_hz) * st.plant_dt_s)
+    dt = st.plant_dt_s
     max_ticks = (int(st.max_time_s / dt) if st.max_time_s is not None
-                 else int(10 * (end_s - st.s0_m) / 5.0 / dt))
-    plan = PlansInForce(reference)  # the activated plans (newest first)
-    pending: list[tuple[float, object]] = []
-    cmd = None
-    samples: dict[str, list] = {}
-    solves: dict[str, list] = {k: [] for k in (
-        "t_s", "s_m", "status", "status_code", "success", "iterations", "solve_time_s",
-        "objective", "s0_m", "mu_front_used", "mu_rear_used", "plan_speed_mps",
-        "plan_e_m", "plan_s_m")}
-    ukf_rows: dict[str, list] = {k: [] for k in ("t_s", "mu_front_est", "mu_rear_est",
-                                                 "mu_front_true", "mu_rear_true")}
-    prev_ukf_inputs = None
+                 else int(10 * (source.end_s - st.s0_m) / 5.0 / dt))
+    L = track.length_m
+
+    def report(t: float) -> None:
+        times = [r["solve_time_s"] for r in stack.solves]
+        xp = source.xp
+        s = source.s_m()
+        progress({"t_s": t, "s_m": s - st.s0_m, "end_s_m": source.end_s - st.s0_m,
+                  "lap": int((s - st.s0_m) // L) + 1,
+                  "speed_mps": math.hypot(xp[PX["vx_mps"]], xp[PX["vy_mps"]]),
+                  "solve_mean_ms": 1e3 * float(np.mean(times)) if times else 0,
+                  "solve_max_ms": 1e3 * float(np.max(times)) if times else 0,
+                  "failures": ctl.failures,
+                  "mu_est": (stack.ukf.mu_front, stack.ukf.mu_rear)})
+
     wall0 = time.perf_counter()
-    budget = ctl.settings.lookahead_s
-    overruns = 0
-    tick = 0
-    p = np.zeros(NPP)
-
-    def measure(xp_, road_here, out_noise=True):
-        x = model_state(xp_)
-        if st.rear_wheel_speed == "load-weighted":
-            kap_, grade_, bank_, dgrade_, _ay = road_here
-            x[IX["rear_wheel_speed_radps"]] = rear_wheel_speed(
-                xp_[PX["omega_rl_radps"]], xp_[PX["omega_rr_radps"]], vehicle,
-                yaw_rate_radps=x[IX["yaw_rate_radps"]], speed_mps=x[IX["speed_mps"]],
-                dfz_n=ukf.dfz_n, curvature_1pm=kap_, grade_rad=grade_, bank_rad=bank_,
-                dgrade_1pm=dgrade_, roll_front_share=plant.roll_front)
-        k = 1.0 if out_noise else 0.0
-        x[IX["yaw_rate_radps"]] += k * nz.yaw_rate_radps * rng.standard_normal()
-        x[IX["speed_mps"]] += k * nz.speed_mps * rng.standard_normal()
-        x[IX["sideslip_rad"]] += k * nz.sideslip_rad * rng.standard_normal()
-        x[IX["e_m"]] += k * nz.position_m * rng.standard_normal()
-        x[IX["dphi_rad"]] += k * nz.angle_rad * rng.standard_normal()
-        x[IX["rear_wheel_speed_radps"]] += k * nz.wheel_speed_radps * rng.standard_normal()
-        return x
-
-    while tick <= max_ticks:
-        t = tick * dt
-        s = float(xp[PX["s_m"]])
-        kap, grade, bank, dgrade, ay_ff = road.at(s)
-        mu_f, mu_r = friction.at(s)
-        # -- NMPC (20 Hz) ---------------------------------------------------------------------
-        if tick % rates.nmpc == 0:
-            xm = measure(xp, (kap, grade, bank, dgrade, ay_ff))
-            res = ctl.plan(xm, s, mu_ctl[0], mu_ctl[1])
-            if res.solve_time_s > budget:
-                overruns += 1
-            pending.append((t + budget, res))
-            for k_, v_ in (("t_s", t), ("s_m", s), ("status", res.status),
-                           ("status_code", STATUS_CODES.get(res.status, 9)),
-                           ("success", bool(res.success)), ("iterations", res.iterations),
-                           ("solve_time_s", res.solve_time_s), ("objective", res.objective),
-                           ("s0_m", res.s0_m), ("mu_front_used", mu_ctl[0]),
-                           ("mu_rear_used", mu_ctl[1]),
-                           ("plan_speed_mps", np.asarray(res.states)[:, IX["speed_mps"]]),
-                           ("plan_e_m", np.asarray(res.states)[:, IX["e_m"]]),
-                           ("plan_s_m", np.asarray(res.s_nodes_m))):
-                solves[k_].append(v_)
-        while pending and pending[0][0] <= t + 1e-9:
-            done = pending.pop(0)[1]
-            plan.push(done.s_nodes_m, done.states, done.inputs)
-        # -- UKF (62.5 Hz) --------------------------------------------------------------------
-        if tick % rates.ukf == 0:
-            xm = measure(xp, (kap, grade, bank, dgrade, ay_ff))
-            if st.ukf_actual_torques and cmd is not None:  # p holds this step's parameters
-                torques = np.asarray(axle_torques(xp, p)).ravel()
-            else:
-                torques = xp[[PX["drive_torque_nm"], PX["brake_torque_front_nm"],
-                              PX["brake_torque_rear_nm"]]]
-            w = np.array([xm[IX["rear_wheel_speed_radps"]], xm[IX["e_m"]], xm[IX["dphi_rad"]],
-                          xp[PX["steer_rad"]] + nz.steer_rad * rng.standard_normal(),
-                          *torques, kap, grade, bank, dgrade, ay_ff])
-            assert w.size == len(UKF_INPUT_NAMES)
-            z = xm[[IX["yaw_rate_radps"], IX["speed_mps"], IX["sideslip_rad"]]]
-            if prev_ukf_inputs is not None:
-                ukf.step(prev_ukf_inputs, z, rates.ukf * dt, inputs_end=w)
-                if st.controller == "adaptive":
-                    mu_ctl = [ukf.mu_front, ukf.mu_rear]
-            prev_ukf_inputs = w
-            for k_, v_ in (("t_s", t), ("mu_front_est", ukf.mu_front),
-                           ("mu_rear_est", ukf.mu_rear), ("mu_front_true", mu_f),
-                           ("mu_rear_true", mu_r)):
-                ukf_rows[k_].append(v_)
-        # -- low level (100 Hz) ---------------------------------------------------------------
-        if tick % rates.low == 0:
-            xt, ut = plan.states_at(s)[0], plan.inputs_at(s)[0]
-            omega_r = 0.5 * (xp[PX["omega_rl_radps"]] + xp[PX["omega_rr_radps"]])
-            cmd = low.command(xt, ut, omega_r, t)
-        p[:] = (mu_f, mu_r, kap, grade, bank, dgrade, ay_ff, cmd["steer_cmd_rad"],
-                cmd["drive_torque_cmd_nm"], cmd["brake_torque_front_cmd_nm"],
-                cmd["brake_torque_rear_cmd_nm"])
-        # -- record (100 Hz) ------------------------------------------------------------------
-        if tick % rates.log == 0:
-            record_sample(samples, t, cmd, xp, p, mu_front_est=ukf.mu_front,
-                          mu_rear_est=ukf.mu_rear, mu_front_ctl=mu_ctl[0],
-                          mu_rear_ctl=mu_ctl[1])
-            if progress is not None and tick % (rates.log * 50) == 0:
-                st_times = solves["solve_time_s"]
-                progress({"t_s": t, "s_m": s - st.s0_m, "end_s_m": end_s - st.s0_m,
-                          "lap": int((s - st.s0_m) // L) + 1,
-                          "speed_mps": math.hypot(xp[0], xp[1]),
-                          "solve_mean_ms": 1e3 * float(np.mean(st_times)) if st_times else 0,
-                          "solve_max_ms": 1e3 * float(np.max(st_times)) if st_times else 0,
-                          "failures": ctl.failures,
-                          "mu_est": (ukf.mu_front, ukf.mu_rear)})
-        if s >= end_s:
-            break
-        xp = step(xp, p, dt)
-        if not np.all(np.isfinite(xp)):
-            raise RuntimeError(f"plant state became non-finite at t = {t:.3f} s")
-        tick += 1
-
-    out = {k: np.asarray(v) for k, v in samples.items()}
-    out_plant = plant.output_dict(np.column_stack([out[n] for n in PX]),
-                                  np.column_stack([out[n] for n in PP]))
-    out.update(out_plant)
-    solves_np = {k: (np.asarray(v) if k not in ("plan_speed_mps", "plan_e_m", "plan_s_m")
-                     else np.vstack(v) if v else np.zeros((0, 0))) for k, v in solves.items()}
+    run_loop(source, stack, rates, max_ticks=max_ticks,
+             progress=report if progress is not None else None)
+    out = {k: np.asarray(v) for k, v in source.samples.items()}
+    out.update(source.plant.output_dict(np.column_stack([out[n] for n in PX]),
+                                        np.column_stack([out[n] for n in PP])))
     meta = {"settings": st.to_dict(), "plant": asdict(ps), "friction": friction.describe(),
             "track": track.name, "vehicle": vehicle.name, "length_m": L,
             "wall_time_s": time.perf_counter() - wall0, "nmpc_failures": ctl.failures,
-            "nmpc_calls": ctl.calls, "solve_overruns": overruns, "budget_s": budget,
-            "completed": bool(s >= end_s), "end_s_m": end_s, "s0_m": st.s0_m}
-    return SimResult(out, solves_np, {k: np.asarray(v) for k, v in ukf_rows.items()}, meta)
+            "nmpc_calls": ctl.calls, "solve_overruns": stack.overruns,
+            "budget_s": stack.budget_s, "completed": bool(source.s_m() >= source.end_s),
+            "end_s_m": source.end_s, "s0_m": st.s0_m}
+    ukf = {k: np.asarray(v) for k, v in stack.ukf_rows.items() if k != "valid"}
+    ukf.update({k: np.asarray(v) for k, v in source.ukf_truth.items()})
+    return SimResult(out, solve_columns(stack), ukf, meta)
+
+
+def solve_columns(stack: ControlStack) -> dict[str, np.ndarray]:
+    """The stack's solve rows as columns; the plans' s, V and e as (n, N+1) arrays (the plan
+    in use after each call)."""
+    rows = stack.solves
+    keys = [k for k in rows[0] if not k.endswith(("_plan", "_cmd_s", "_cmd_m"))] if rows else []
+    out = {k: np.asarray([r[k] for r in rows]) for k in keys}
+    in_use = []
+    last = None
+    for arrays in stack.plan_arrays:
+        last = arrays if arrays is not None else last
+        in_use.append(last)
+    if rows and all(a is not None for a in in_use):
+        out["plan_s_m"] = np.vstack([a[0] for a in in_use])
+        out["plan_speed_mps"] = np.vstack([a[1][:, IX["speed_mps"]] for a in in_use])
+        out["plan_e_m"] = np.vstack([a[1][:, IX["e_m"]] for a in in_use])
+    else:
+        out["plan_s_m"] = out["plan_speed_mps"] = out["plan_e_m"] = np.zeros((0, 0))
+    return out

@@ -1,0 +1,234 @@
+"""The one stepping loop of ``lapkit simulate`` and ``lapkit replay``: state in, UKF step, NMPC
+plan, low level, record — fed by a source (the plant, or a log).
+
+Clock: integer ticks of ``dt_s`` (the plant's 2 ms); the NMPC runs every ``1/nmpc_hz`` (20 Hz),
+the UKF every ``1/ukf_hz`` (62.5 Hz, paper IV), the low level every ``1/lowlevel_hz`` (100 Hz).
+Within a tick the order is: NMPC (from the measurement of this tick), activation of the plans
+whose lookahead has elapsed, UKF, low level, then the source records and moves on. So the
+NMPC at an instant uses the friction the UKF estimated *before* it, and a plan takes effect
+``t_lookahead`` (50 ms) after its measurement — the time the paper budgets for the solve
+(III-B-1). The real solve time is measured and recorded but does not stall the clock.
+
+A source (:class:`Source`) gives the measured state and the UKF's signals and takes the
+commands: :class:`lapkit.sim.loop.PlantSource` steps the four-wheel plant with them,
+:class:`lapkit.replay.source.LogSource` reads a session table and ignores them (open loop).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from lapkit.plans import PlansInForce
+
+STATUS_CODES = {"Solve_Succeeded": 0, "Solved_To_Acceptable_Level": 1,
+                "Maximum_Iterations_Exceeded": 2, "Infeasible_Problem_Detected": 3,
+                "Restoration_Failed": 4}
+#: Commands of the low level recorded for each plan when it takes effect.
+COMMAND_NAMES = ("steer_cmd_rad", "drive_torque_cmd_nm", "brake_torque_front_cmd_nm",
+                 "brake_torque_rear_cmd_nm")
+
+
+@dataclass(frozen=True)
+class LoopRates:
+    """The layers' rates as tick counts of the base step ``dt_s``."""
+
+    dt_s: float = 0.002
+    nmpc_hz: float = 20.0
+    ukf_hz: float = 62.5
+    lowlevel_hz: float = 100.0
+
+    def every(self, rate_hz: float) -> int:
+        n = round(1.0 / (rate_hz * self.dt_s))
+        if n < 1 or abs(n * rate_hz * self.dt_s - 1.0) > 1e-6:
+            raise ValueError(f"rate {rate_hz} Hz is not a multiple of the {self.dt_s} s step")
+        return n
+
+
+class Source(Protocol):
+    """Where the loop's measurements come from and where its commands go."""
+
+    #: True when the commands move the car (the plant): the low level runs at every tick of
+    #: its rate; False (a log): only when a new plan takes effect, to record its command.
+    drives: bool
+
+    def s_m(self, t_s: float) -> float:
+        """The car's arc length at ``t_s`` (now), m (continuous across laps)."""
+
+    def ukf_start(self) -> tuple[float, float, float, float] | None:
+        """``(r, V, β, dF_z)`` to start the UKF from, or None: from its first measurement."""
+
+    def plan_wanted(self, t_s: float) -> bool:
+        """Whether the NMPC plans at this NMPC instant."""
+
+    def nmpc_state(self, t_s: float, dfz_n: float) -> tuple[np.ndarray, str]:
+        """The measured state (NX) at ``t_s`` and ``""``, or anything and why no solve may
+        start from it."""
+
+    def ukf_signals(self, t_s: float, dfz_n: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """The UKF's inputs (NW) and measurement (r, V, β) at ``t_s``; None in a gap."""
+
+    def low_level_inputs(self, t_s: float) -> tuple[float, int | None]:
+        """Rear wheel speed (rad/s) for the gear logic, and the gear if the source knows it."""
+
+    def apply(self, t_s: float, command: dict) -> None:
+        """The low level's commands (held until the next)."""
+
+    def advance(self, t_s: float, stack: ControlStack) -> bool:
+        """Record this tick and step to the next; False when the run is over."""
+
+
+class ControlStack:
+    """The controller side: the NMPC, the UKF, the plans in force and the low level, and what
+    they did (one row per NMPC instant, one per UKF step)."""
+
+    def __init__(self, nmpc, low_level, reference, *, ukf=None, adaptive: bool = True,
+                 mu_init: tuple[float, float], ukf_dt_s: float) -> None:
+        self.nmpc, self.low, self.ukf = nmpc, low_level, ukf
+        self.adaptive = adaptive and ukf is not None
+        self.mu_ctl = [float(mu_init[0]), float(mu_init[1])]
+        self.mu_init = tuple(self.mu_ctl)
+        self.ukf_dt_s = ukf_dt_s
+        self.plans = PlansInForce(reference)  # the plans that have taken effect
+        self.pending: list[tuple[float, int, object]] = []
+        self.awaiting: int | None = None  #: solve whose plan took effect, command not yet
+        self.budget_s = nmpc.settings.lookahead_s
+        self.overruns = 0
+        self.command = None
+        self.solves: list[dict] = []
+        #: per row: (s_nodes, states, inputs) of the plan in use after the call; None when
+        #: skipped
+        self.plan_arrays: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = []
+        self.ukf_rows: dict[str, list] = {k: [] for k in ("t_s", "valid", "mu_front_est",
+                                                         "mu_rear_est", "dfz_n")}
+        self.ukf_variances: list[np.ndarray] = []
+        self._ukf_prev: np.ndarray | None = None
+        self._ukf_started = False
+
+    # -- the NMPC -----------------------------------------------------------------------------
+    def plan(self, t_s: float, x_measured: np.ndarray, s_m: float) -> None:
+        """One NMPC call, timed (wall and CPU of the whole call); the plan takes effect after
+        the lookahead."""
+        mu_f, mu_r = self.mu_ctl
+        w0, c0 = time.perf_counter(), time.process_time()
+        res = self.nmpc.plan(x_measured, s_m, mu_f, mu_r)
+        wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        if res.solve_time_s > self.budget_s:
+            self.overruns += 1
+        index = len(self.solves)
+        self.pending.append((t_s + self.budget_s, index, res))
+        self.solves.append({
+            "t_s": t_s, "s_m": s_m, "status": res.status,
+            "status_code": STATUS_CODES.get(res.status, 9), "success": bool(res.success),
+            "skipped": False, "iterations": int(res.iterations),
+            "solve_time_s": res.solve_time_s, "plan_wall_s": wall, "plan_cpu_s": cpu,
+            "preparation_s": res.preparation_time_s, "objective": float(res.objective),
+            "s0_m": float(res.s0_m), "mu_front_used": mu_f, "mu_rear_used": mu_r})
+        # the plan in use after the call (a failed call keeps the previous one)
+        self.plan_arrays.append((np.asarray(res.s_nodes_m, float),
+                                 np.asarray(res.states, float), np.asarray(res.inputs, float)))
+
+    def skip(self, t_s: float, s_m: float, reason: str) -> None:
+        """An NMPC instant without a solve (no valid state to start from)."""
+        nan = math.nan
+        self.solves.append({
+            "t_s": t_s, "s_m": s_m, "status": f"skipped_{reason}", "status_code": 10,
+            "success": False, "skipped": True, "iterations": 0, "solve_time_s": nan,
+            "plan_wall_s": nan, "plan_cpu_s": nan, "preparation_s": nan, "objective": nan,
+            "s0_m": nan, "mu_front_used": self.mu_ctl[0], "mu_rear_used": self.mu_ctl[1]})
+        self.plan_arrays.append(None)
+
+    def activate(self, t_s: float) -> None:
+        """Plans whose lookahead has elapsed take effect."""
+        while self.pending and self.pending[0][0] <= t_s + 1e-9:
+            _, index, res = self.pending.pop(0)
+            self.plans.push(res.s_nodes_m, res.states, res.inputs)
+            self.awaiting = index
+
+    # -- the UKF ------------------------------------------------------------------------------
+    def ukf_step(self, t_s: float, signals, start) -> None:
+        """One UKF step on ``signals`` = (inputs, measurement) (None: a gap — the filter stops
+        and restarts from the next valid measurement with its last estimate)."""
+        ukf = self.ukf
+        if signals is None:
+            self._ukf_prev = None
+        else:
+            w, z = signals
+            if self._ukf_prev is None:
+                if not self._ukf_started and start is not None:
+                    r, v, beta, dfz = start
+                    ukf.reset(r, v, beta, *self.mu_init, dfz_n=dfz)
+                elif not self._ukf_started:
+                    ukf.reset(*z, *self.mu_init, dfz_n=ukf.dfz_n)
+                else:
+                    ukf.reset(*z, ukf.mu_front, ukf.mu_rear, dfz_n=ukf.dfz_n)
+                self._ukf_started = True
+            else:
+                ukf.step(self._ukf_prev, z, self.ukf_dt_s, inputs_end=w)
+                if self.adaptive:
+                    self.mu_ctl = [ukf.mu_front, ukf.mu_rear]
+            self._ukf_prev = w
+        rows = self.ukf_rows
+        rows["t_s"].append(t_s)
+        rows["valid"].append(signals is not None)
+        rows["mu_front_est"].append(ukf.mu_front)
+        rows["mu_rear_est"].append(ukf.mu_rear)
+        rows["dfz_n"].append(ukf.dfz_n)
+        self.ukf_variances.append(np.diag(ukf.P).copy())
+
+    @property
+    def dfz_n(self) -> float:
+        """The UKF's load-transfer estimate (0 without a UKF), N."""
+        return self.ukf.dfz_n if self.ukf is not None else 0.0
+
+    # -- the low level ------------------------------------------------------------------------
+    def low_level(self, t_s: float, s_m: float, omega_rear: float, gear: int | None) -> dict:
+        """The actuator commands from the plans in force at ``s_m``; the first command of a
+        plan that just took effect is recorded with its solve."""
+        xt, ut = self.plans.states_at(s_m)[0], self.plans.inputs_at(s_m)[0]
+        cmd = self.low.command(xt, ut, omega_rear, t_s, gear=gear)
+        if self.awaiting is not None:
+            row = self.solves[self.awaiting]
+            row["t_cmd_s"], row["s_cmd_m"] = t_s, s_m
+            for name in COMMAND_NAMES:
+                row[f"{name}_plan"] = cmd[name]
+            self.awaiting = None
+        self.command = cmd
+        return cmd
+
+
+def run_loop(source: Source, stack: ControlStack, rates: LoopRates, *, max_ticks: int,
+             progress: Callable[[float], None] | None = None,
+             progress_every_s: float = 0.5) -> int:
+    """Run until the source is done (or ``max_ticks``); returns the ticks run."""
+    n_nmpc, n_ukf, n_low = (rates.every(r) for r in (rates.nmpc_hz, rates.ukf_hz,
+                                                     rates.lowlevel_hz))
+    n_progress = max(1, round(progress_every_s / rates.dt_s))
+    has_ukf = stack.ukf is not None
+    start = source.ukf_start() if has_ukf else None
+    tick = 0
+    while tick <= max_ticks:
+        t = tick * rates.dt_s
+        if tick % n_nmpc == 0 and source.plan_wanted(t):
+            x, reason = source.nmpc_state(t, stack.dfz_n)
+            if reason:
+                stack.skip(t, source.s_m(t), reason)
+            else:
+                stack.plan(t, x, source.s_m(t))
+        stack.activate(t)
+        if has_ukf and tick % n_ukf == 0:
+            stack.ukf_step(t, source.ukf_signals(t, stack.dfz_n), start)
+        if tick % n_low == 0 and (source.drives or stack.awaiting is not None):
+            omega, gear = source.low_level_inputs(t)
+            source.apply(t, stack.low_level(t, source.s_m(t), omega, gear))
+        if progress is not None and tick % n_progress == 0:
+            progress(t)
+        if not source.advance(t, stack):
+            break
+        tick += 1
+    return tick
