@@ -56,6 +56,8 @@ class ReplaySettings:
     prediction_distances_m: tuple[float, ...] = (10.0, 40.0, 100.0)
     #: the low level leads the actuator lags with the plan's rates (as the simulator's)
     lead_actuator_lags: bool = True
+    #: parallel replay: each segment starts this much earlier; those solves are discarded, s
+    warmup_s: float = 3.0
     #: UKF process-noise PSDs of (r, V, β, μ_f, μ_r); None: the simulator's tuning
     ukf_process_noise_psd: tuple[float, ...] | None = None
 

@@ -28,9 +28,6 @@ from lapkit.replay.run import (
 )
 from lapkit.replay.stats import PAPER, grouped_statistics, solve_statistics, turn_labels
 
-#: Solves discarded at the start of each parallel segment (its warm-up), seconds of log.
-WARMUP_S = 3.0
-
 
 class ReplayWarning(UserWarning):
     """Something the user should know about a replay that still ran (e.g. no CAN)."""
@@ -116,7 +113,7 @@ def replay_session(session, reference, vehicle, settings: ReplaySettings, *,
     """Replay ``session`` (a :class:`lapkit.ingest.Session`) against ``reference``.
 
     ``workers > 1`` splits the instants into segments replayed by worker processes (each
-    with :data:`WARMUP_S` of warm-up solves that are discarded); they reload the session,
+    with ``settings.warmup_s`` of warm-up solves that are discarded); they reload the session,
     reference and vehicle from ``session_path``, ``reference_path`` and ``vehicle_spec``.
     """
     from lapkit.road import RoadSampler
@@ -213,7 +210,7 @@ def _parallel(signals, instants, settings, workers, session_path, reference_path
     if session_path is None or reference_path is None:
         raise InputError("parallel replay needs the session and reference files",
                          source="--workers")
-    segments = split_segments(instants, signals.t_s, workers, WARMUP_S)
+    segments = split_segments(instants, signals.t_s, workers, settings.warmup_s)
     jobs = [{"session": str(session_path), "reference": str(reference_path),
              "vehicle": vehicle_spec, "settings": settings, "instants": seg, "warmup": warm,
              "with_ukf": signals.has_can} for seg, warm in segments]
