@@ -18,11 +18,6 @@ from numpy.typing import NDArray
 
 from lapkit.logs.writer import RunData
 
-WHEEL_RADIUS_M = 0.35
-TRACK_WIDTH_M = 1.6
-WHEELBASE_M = 2.87
-MASS_KG = 1970.0
-
 
 @dataclass(frozen=True)
 class SyntheticRun:
@@ -35,9 +30,15 @@ class SyntheticRun:
 def make_run(track, *, duration_s: float = 20.0, rate_hz: float = 100.0, s0_m: float = 0.0,
              v_mean_mps: float = 40.0, v_amp_mps: float = 6.0, n_v: int = 3,
              e_amp_m: float = 1.5, n_e: int = 5, beta_amp_rad: float = 0.03, n_b: int = 7,
-             seed: int = 0, noise: bool = True, start_unix_s: float = 1_700_000_000.0
-             ) -> SyntheticRun:
-    """Build a run of ``duration_s`` starting at ``s0_m`` on ``track`` (closed)."""
+             seed: int = 0, noise: bool = True, start_unix_s: float = 1_700_000_000.0,
+             vehicle=None) -> SyntheticRun:
+    """Build a run of ``duration_s`` starting at ``s0_m`` on ``track`` (closed); wheel
+    speeds, steering and torques from ``vehicle``'s geometry (default: the LC 500 preset)."""
+    if vehicle is None:
+        from lapkit.vehicle import load_preset
+
+        vehicle = load_preset("lc500")
+    radius, mass = vehicle.tyres.radius_m, vehicle.chassis.mass_kg
     L = track.length_m
     t = np.arange(0.0, duration_s, 1.0 / rate_hz)
     h = 0.01
@@ -92,13 +93,14 @@ def make_run(track, *, duration_s: float = 20.0, rate_hz: float = 100.0, s0_m: f
     def nz(sigma, shape=None):
         return k * rng.normal(0.0, sigma, s.shape if shape is None else shape)
 
-    half = TRACK_WIDTH_M / 2
-    wheel = np.column_stack([(u - r * half), (u + r * half), (u - r * half), (u + r * half)])
-    wheel = wheel / WHEEL_RADIUS_M
-    delta = np.arctan(WHEELBASE_M * r / np.maximum(u, 1.0))
+    hf = 0.5 * vehicle.chassis.track_width_front_m
+    hr = 0.5 * vehicle.chassis.track_width_rear_m
+    wheel = np.column_stack([(u - r * hf), (u + r * hf), (u - r * hr), (u + r * hr)])
+    wheel = wheel / radius
+    delta = np.arctan(vehicle.chassis.wheelbase_m * r / np.maximum(u, 1.0))
     ax = a_body[:, 0]
-    drive = np.where(ax > 0, MASS_KG * ax * WHEEL_RADIUS_M, 0.0)
-    brake_total = np.where(ax < 0, MASS_KG * ax * WHEEL_RADIUS_M, 0.0)
+    drive = np.where(ax > 0, mass * ax * radius, 0.0)
+    brake_total = np.where(ax < 0, mass * ax * radius, 0.0)
     brake = np.column_stack([0.3 * brake_total, 0.3 * brake_total, 0.2 * brake_total,
                              0.2 * brake_total])
     gear = np.clip(1 + (u // 8).astype(int), 1, 10)
