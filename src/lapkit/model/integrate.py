@@ -8,6 +8,7 @@ here in time, with each implicit stage solved by a fixed number of Newton iterat
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from functools import cached_property
 
 import casadi as ca
@@ -17,6 +18,28 @@ from lapkit.model.dynamics import NP, NU, NX, VehicleModel
 from lapkit.ocp.transcription import GAMMA
 
 NEWTON_ITERATIONS = 4
+
+
+def sdirk2_step(derivative: Callable[[ca.SX], ca.SX], x: ca.SX, dt, params: Sequence[ca.SX],
+                newton_iterations: int = NEWTON_ITERATIONS) -> ca.SX:
+    """One L-stable two-stage SDIRK2 step (Alexander, γ = 1 − 1/√2) of ``ẋ = derivative(x)``
+    from ``x`` over ``dt``, symbolically: each stage ``z = base + γ dt f(z)`` solved by
+    ``newton_iterations`` Newton steps unrolled (``params``: the other symbols ``derivative``
+    depends on, inputs of the Jacobian function). The model's and the plant's steps both."""
+    z = ca.SX.sym("z", x.numel())
+    fz = derivative(z)
+    jac = ca.Function("sdirk2_jacobian", [z, *params], [ca.jacobian(fz, z), fz])
+    eye = ca.DM.eye(x.numel())
+
+    def stage(base, guess):
+        for _ in range(newton_iterations):
+            J, fv = jac(guess, *params)
+            guess = guess - ca.solve(eye - GAMMA * dt * J, guess - base - GAMMA * dt * fv)
+        return guess
+
+    xi = stage(x, x)
+    k1 = (xi - x) / (GAMMA * dt)
+    return stage(x + (1.0 - GAMMA) * dt * k1, xi)
 
 
 class TimeStepper:
@@ -29,22 +52,7 @@ class TimeStepper:
     def function(self) -> ca.Function:
         x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", NP)
         dt = ca.SX.sym("dt")
-        z = ca.SX.sym("z", NX)
-        f = self.model.time_derivative(z, u, p)
-        jac = ca.Function("sdirk2_jacobian", [z, u, p], [ca.jacobian(f, z), f])
-        eye = ca.DM.eye(NX)
-
-        def solve_stage(base, guess):
-            # z = base + γ dt f(z)
-            for _ in range(NEWTON_ITERATIONS):
-                J, fz = jac(guess, u, p)
-                residual = guess - base - GAMMA * dt * fz
-                guess = guess - ca.solve(eye - GAMMA * dt * J, residual)
-            return guess
-
-        xi = solve_stage(x, x)
-        k1 = (xi - x) / (GAMMA * dt)
-        x1 = solve_stage(x + (1.0 - GAMMA) * dt * k1, xi)
+        x1 = sdirk2_step(lambda z: self.model.time_derivative(z, u, p), x, dt, [u, p])
         return ca.Function("sdirk2_step", [x, u, p, dt], [x1], ["x", "u", "p", "dt"], ["x1"])
 
     def step(self, x: np.ndarray, u: np.ndarray, p, dt: float) -> np.ndarray:

@@ -36,7 +36,7 @@ import casadi as ca
 import numpy as np
 
 from lapkit.model import brakes, topology, tyre
-from lapkit.ocp.transcription import GAMMA
+from lapkit.model.integrate import sdirk2_step
 from lapkit.vehicle.params import VehicleParams
 
 PLANT_STATE_NAMES: tuple[str, ...] = (
@@ -285,20 +285,8 @@ class Plant:
         """``(x, p, dt) -> x_next``: one SDIRK2 step (Alexander, γ = 1 − 1/√2), each stage
         solved by ``newton_iterations`` Newton steps unrolled symbolically."""
         x, p, dt = ca.SX.sym("x", NPX), ca.SX.sym("p", NPP), ca.SX.sym("dt")
-        z = ca.SX.sym("z", NPX)
-        fz = self.derivative(z, p)
-        jac = ca.Function("plant_jac", [z, p], [ca.jacobian(fz, z), fz])
-        eye = ca.DM.eye(NPX)
-
-        def stage(base, guess):
-            for _ in range(self.settings.newton_iterations):
-                J, fv = jac(guess, p)
-                guess = guess - ca.solve(eye - GAMMA * dt * J, guess - base - GAMMA * dt * fv)
-            return guess
-
-        xi = stage(x, x)
-        k1 = (xi - x) / (GAMMA * dt)
-        x1 = stage(x + (1.0 - GAMMA) * dt * k1, xi)
+        x1 = sdirk2_step(lambda z: self.derivative(z, p), x, dt, [p],
+                         self.settings.newton_iterations)
         return ca.Function("plant_sdirk2", [x, p, dt], [x1], ["x", "p", "dt"], ["x1"])
 
     def step(self, x: np.ndarray, p: np.ndarray, dt: float | None = None) -> np.ndarray:
