@@ -3,30 +3,19 @@
 from __future__ import annotations
 
 import json
-import math
 from typing import Any
 
 from rich.console import Console
 from rich.table import Table
 
+from lapkit.fileio import jsonable
+
 console = Console()
-
-
-def _clean(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_clean(v) for v in value]
-    if hasattr(value, "item") and callable(value.item):  # numpy scalars
-        return _clean(value.item())
-    return value
 
 
 def print_json(data: dict[str, Any]) -> None:
     """One JSON object on stdout (NaN/inf become null)."""
-    print(json.dumps(_clean(data), indent=2, sort_keys=False))
+    print(json.dumps(jsonable(data), indent=2, sort_keys=False))
 
 
 def key_value_table(title: str, rows: list[tuple[str, str]]) -> Table:

@@ -20,7 +20,7 @@ from scipy.signal import butter, sosfiltfilt
 
 from lapkit import __version__
 from lapkit.errors import InputError, OutputExistsError
-from lapkit.fileio import atomic_path
+from lapkit.fileio import atomic_path, jsonable
 from lapkit.ingest import laps as lapmod
 from lapkit.ingest.channels import (
     Series,
@@ -141,7 +141,7 @@ class Session:
         with atomic_path(target, force=force) as tmp:
             self.table.to_parquet(tmp, engine="pyarrow", index=False)
         with atomic_path(sidecar, force=force) as tmp:
-            tmp.write_text(json.dumps(_jsonable(self.meta), indent=2))
+            tmp.write_text(json.dumps(jsonable(self.meta), indent=2))
         return target, sidecar
 
 
@@ -150,20 +150,6 @@ def _track_source(track: Any, trk: Any) -> str:
     if isinstance(track, str | Path) and Path(track).is_file():
         return str(Path(track).resolve())
     return trk.name
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not np.isfinite(x):
-        return None
-    if isinstance(x, Path):
-        return str(x)
-    return x
 
 
 def _filter(values: np.ndarray, rate_hz: float, cutoff_hz: float) -> np.ndarray:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -12,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from lapkit.errors import InputError, OutputExistsError
-from lapkit.fileio import atomic_path
+from lapkit.fileio import atomic_path, jsonable
 from lapkit.model import INPUT_NAMES, STATE_NAMES
 
 #: Bumped whenever the table layout or the OCP changes meaning (invalidates caches).
@@ -85,7 +84,7 @@ class Reference:
             for target in (path, side):
                 if target.exists():
                     raise OutputExistsError(f"{target}: exists; pass --force to overwrite")
-        text = json.dumps(_jsonable(self.metadata), indent=2, sort_keys=True)
+        text = json.dumps(jsonable(self.metadata), indent=2, sort_keys=True)
         with atomic_path(path, force=True) as tmp_table, atomic_path(side, force=True) as tmp:
             frame = self.table.copy()
             frame.attrs = {"lapkit_reference": text}
@@ -119,15 +118,3 @@ class Reference:
         return cls(table, metadata)
 
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, float) and not np.isfinite(value):
-        return None
-    if isinstance(value, os.PathLike):
-        return str(value)
-    return value

@@ -9,13 +9,10 @@ output.
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
-import numpy as np
-
 from lapkit.errors import InputError
-from lapkit.fileio import atomic_path, check_writable
+from lapkit.fileio import atomic_path, check_writable, jsonable
 
 
 def output_paths(path: str | Path) -> dict[str, Path]:
@@ -37,18 +34,6 @@ def check_outputs(path: str | Path, *, force: bool) -> dict[str, Path]:
     return paths
 
 
-def _clean(value):
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_clean(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 def write_replay(result, path: str | Path, *, force: bool = False) -> dict[str, Path]:
     """Write the four files of ``result`` (a :class:`~lapkit.replay.run.ReplayResult`)."""
     paths = check_outputs(path, force=force)
@@ -59,5 +44,5 @@ def write_replay(result, path: str | Path, *, force: bool = False) -> dict[str, 
     meta = dict(result.meta)
     meta["files"] = {k: p.name for k, p in paths.items()}
     with atomic_path(paths["meta"], force=force) as tmp:
-        tmp.write_text(json.dumps(_clean(meta), indent=1) + "\n")
+        tmp.write_text(json.dumps(jsonable(meta), indent=1) + "\n")
     return paths
