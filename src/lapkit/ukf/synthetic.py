@@ -20,8 +20,9 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from lapkit.model.dynamics import IX, NP, NX, VehicleModel
+from lapkit.model.dynamics import IP, IX, NP, NX, VehicleModel, default_parameters
 from lapkit.model.numeric import NumericModel
+from lapkit.road import RoadSampler
 from lapkit.track.track import Track
 from lapkit.ukf.settings import MEASUREMENT_NAMES, UKF_INPUT_NAMES, UkfError
 from lapkit.vehicle.params import VehicleParams
@@ -195,15 +196,11 @@ def simulate(
     if track is not None:
         prof_s, prof_v = speed_profile(track, driver)
         length = track.length_m
-        # Dense tables of the road (np.interp is far cheaper than a spline call per step).
-        tab_s = np.linspace(0.0, length, int(length / 0.25) + 1)
-        road = np.column_stack(
-            track.at(tab_s, "curvature_1pm", "grade_rad", "bank_rad", "dgrade_1pm")
-        )
+        road = RoadSampler(track)
+        fields = ("curvature_1pm", "grade_rad", "bank_rad", "dgrade_1pm")
 
         def road_at(s):
-            sw = s % length if track.closed else min(max(s, 0.0), length)
-            return [np.interp(sw, tab_s, road[:, j]) for j in range(4)]
+            return list(road.track_at(s, *fields)[0])
 
         def v_target(s):
             sw = s % length if track.closed else min(max(s, 0.0), length)
@@ -238,7 +235,9 @@ def simulate(
         mu_f, mu_r = _friction(mu_front, s), _friction(mu_rear, s)
         V = x[IX["speed_mps"]]
         ay_ff = V * V * kap
-        p = np.array([mu_f, mu_r, kap, grade, bank, dgrade, ay_ff, 1.0, 1.0])
+        p = np.array(default_parameters(veh, mu_front=mu_f, mu_rear=mu_r, curvature_1pm=kap,
+                                        grade_rad=grade, bank_rad=bank, dgrade_1pm=dgrade,
+                                        ay_ff_mps2=ay_ff))
         X[k], S[k], P[k] = x, s, p
         if k == n - 1:
             break
@@ -285,17 +284,16 @@ def simulate(
     outputs = NumericModel(model).output_dict(X, P)
     truth = {name: X[:, IX[name]] for name in IX}
     truth.update(outputs)
-    truth.update(mu_front=P[:, 0].copy(), mu_rear=P[:, 1].copy(), s_m=S, t_s=t_s)
+    truth.update(mu_front=P[:, IP["mu_front"]].copy(), mu_rear=P[:, IP["mu_rear"]].copy(),
+                 s_m=S, t_s=t_s)
 
     rng = np.random.default_rng(seed)
     log: dict[str, np.ndarray] = {"t_s": t_s, "s_m": S}
     for name in UKF_INPUT_NAMES:
         if name in IX:
             log[name] = X[:, IX[name]].copy()
-    for j, name in enumerate(
-        ("curvature_1pm", "grade_rad", "bank_rad", "dgrade_1pm", "ay_ff_mps2")
-    ):
-        log[name] = P[:, 2 + j].copy()
+    for name in ("curvature_1pm", "grade_rad", "bank_rad", "dgrade_1pm", "ay_ff_mps2"):
+        log[name] = P[:, IP[name]].copy()
     log["rear_wheel_speed_radps"] = log["rear_wheel_speed_radps"] + (
         noise.rear_wheel_speed_radps * rng.standard_normal(n)
     )
