@@ -22,7 +22,7 @@ import numpy as np
 
 from lapkit.sim.friction import FrictionProfile, constant
 from lapkit.sim.loop import LowLevel, SimResult, SimSettings, record_sample
-from lapkit.sim.plant import NPP, PP, PX, CompiledStep, Plant, PlantSettings
+from lapkit.sim.plant import PP, PX, CompiledStep, Plant, PlantSettings
 
 MANOEUVRES = ("steps", "ramp-steer")
 
@@ -76,7 +76,6 @@ def simulate_manoeuvre(vehicle, settings: ManoeuvreSettings | None = None, *,
     total = bounds[-1]
     n_ticks = round(total / dt)
     samples: dict[str, list] = {}
-    p = np.zeros(NPP)
     m = vehicle.chassis.mass_kg
     integ = 0.0
     cmd = None
@@ -109,9 +108,10 @@ def simulate_manoeuvre(vehicle, settings: ManoeuvreSettings | None = None, *,
             cmd = low.command(target, np.zeros(4), omega_r, t)
         mu_f, mu_r = friction.at(float(xp[PX["s_m"]]))
         ay = xp[PX["yaw_rate_radps"]] * xp[PX["vx_mps"]]
-        p[:] = (mu_f, mu_r, 0.0, 0.0, 0.0, 0.0, ay, cmd["steer_cmd_rad"],
-                cmd["drive_torque_cmd_nm"], cmd["brake_torque_front_cmd_nm"],
-                cmd["brake_torque_rear_cmd_nm"])
+        p = plant.parameters(mu_front=mu_f, mu_rear=mu_r, ay_ff_mps2=ay,
+                             **{k: cmd[k] for k in ("steer_cmd_rad", "drive_torque_cmd_nm",
+                                                    "brake_torque_front_cmd_nm",
+                                                    "brake_torque_rear_cmd_nm")})
         if tick % 5 == 0:
             record_sample(samples, t, cmd, xp, p)
             phase_names.append(mode)

@@ -319,9 +319,17 @@ class Plant:
                    ay_ff_mps2: float = 0.0, steer_cmd_rad: float = 0.0,
                    drive_torque_cmd_nm: float = 0.0, brake_torque_front_cmd_nm: float = 0.0,
                    brake_torque_rear_cmd_nm: float = 0.0) -> np.ndarray:
-        return np.array([mu_front, mu_rear, curvature_1pm, grade_rad, bank_rad, dgrade_1pm,
-                         ay_ff_mps2, steer_cmd_rad, drive_torque_cmd_nm,
-                         brake_torque_front_cmd_nm, brake_torque_rear_cmd_nm], dtype=float)
+        """The plant's parameter vector, filled by name (``PP``)."""
+        values = dict(mu_front=mu_front, mu_rear=mu_rear, curvature_1pm=curvature_1pm,
+                      grade_rad=grade_rad, bank_rad=bank_rad, dgrade_1pm=dgrade_1pm,
+                      ay_ff_mps2=ay_ff_mps2, steer_cmd_rad=steer_cmd_rad,
+                      drive_torque_cmd_nm=drive_torque_cmd_nm,
+                      brake_torque_front_cmd_nm=brake_torque_front_cmd_nm,
+                      brake_torque_rear_cmd_nm=brake_torque_rear_cmd_nm)
+        p = np.empty(NPP)
+        for name, i in PP.items():
+            p[i] = values[name]
+        return p
 
     def pitch_angle_rad(self, dfz_n: np.ndarray) -> np.ndarray:
         """Body pitch (positive nose down) from the load moved to the rear axle: the static
