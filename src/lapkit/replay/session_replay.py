@@ -98,9 +98,11 @@ def _segment_worker(job: dict) -> tuple[list[dict], list, pd.DataFrame]:
     vehicle = resolve_vehicle(job["vehicle"])
     signals = signals_from_session(session, source=job["session"])
     nmpc = build_nmpc(vehicle, session.track, reference, job["settings"])
+    queue, index = job["progress"], job["index"]
     stack = replay_loop(signals, nmpc, vehicle, reference,
                         RoadSampler(session.track, reference), job["settings"],
-                        job["instants"], with_ukf=job["with_ukf"])
+                        job["instants"], with_ukf=job["with_ukf"],
+                        progress=lambda d: queue.put((index, d["done"])))
     warm = job["warmup"]
     return stack.solves[warm:], stack.plan_arrays[warm:], ukf_frame(stack)
 
@@ -202,29 +204,61 @@ def command_agreement(solves: pd.DataFrame) -> dict:
     return out
 
 
+#: worker processes use one thread each for BLAS/OpenMP (no oversubscription of the cores)
+SINGLE_THREAD_ENV = {k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+                                      "MKL_NUM_THREADS")}
+
+
 def _parallel(signals, instants, settings, workers, session_path, reference_path,
               vehicle_spec, progress):
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+    import os
+    import queue
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     if session_path is None or reference_path is None:
         raise InputError("parallel replay needs the session and reference files",
                          source="--workers")
     segments = split_segments(instants, signals.t_s, workers, settings.warmup_s)
+    ctx = multiprocessing.get_context("spawn")
+    manager = ctx.Manager()
+    ticks = manager.Queue()
     jobs = [{"session": str(session_path), "reference": str(reference_path),
              "vehicle": vehicle_spec, "settings": settings, "instants": seg, "warmup": warm,
-             "with_ukf": signals.has_can} for seg, warm in segments]
-    rows, arrays, ukf = [], [], pd.DataFrame()
-    ctx = multiprocessing.get_context("spawn")
+             "with_ukf": signals.has_can, "index": k, "progress": ticks}
+            for k, (seg, warm) in enumerate(segments)]
+    done = [0] * len(jobs)
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=len(jobs), mp_context=ctx) as pool:
-        for seg_rows, seg_arrays, seg_ukf in pool.map(_segment_worker, jobs):
-            rows.extend(seg_rows)
-            arrays.extend(seg_arrays)
-            ukf = seg_ukf  # the last segment's UKF ran from the start to the end
-            if progress is not None:
-                progress({"done": len(rows), "total": len(instants),
-                          "t_s": seg_rows[-1]["t_s"] if seg_rows else 0.0,
-                          "log_s": len(rows) / settings.rate_hz,
-                          "wall_s": time.perf_counter() - t0})
-    return rows, arrays, ukf
+    saved = {k: os.environ.get(k) for k in SINGLE_THREAD_ENV}
+    os.environ.update(SINGLE_THREAD_ENV)
+    try:
+        with ProcessPoolExecutor(max_workers=len(jobs), mp_context=ctx) as pool:
+            futures = {pool.submit(_segment_worker, job): job["index"] for job in jobs}
+            pending = set(futures)
+            while pending:
+                _, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                while True:
+                    try:
+                        k, n = ticks.get_nowait()
+                    except queue.Empty:
+                        break
+                    done[k] = n
+                if progress is not None:
+                    total_done = sum(max(d - seg[1], 0) for d, seg in zip(done, segments,
+                                                                           strict=True))
+                    progress({"done": total_done, "total": len(instants), "t_s": 0.0,
+                              "log_s": total_done / settings.rate_hz,
+                              "wall_s": time.perf_counter() - t0})
+            results = [f.result() for f in sorted(futures, key=futures.get)]
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        manager.shutdown()
+    rows, arrays = [], []
+    for seg_rows, seg_arrays, _ in results:
+        rows.extend(seg_rows)
+        arrays.extend(seg_arrays)
+    return rows, arrays, results[-1][2]  # the last segment's UKF ran from the start to the end
