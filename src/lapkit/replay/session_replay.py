@@ -165,9 +165,13 @@ def replay_session(session, reference, vehicle, settings: ReplaySettings, *,
         ukf = ukf[ukf["t_s"] >= t_from - 1e-9].reset_index(drop=True)
         ukf.insert(1, "s_m", np.interp(ukf["t_s"], signals.t_s, signals.s_m))
     log_s = float(signals.t_s[instants[-1]] - t_from) + 1.0 / settings.rate_hz
+    from lapkit.nmpc import PRESETS
+
     meta = {
         "settings": settings.to_dict(), "workers": workers,
-        "vehicle": vehicle.name, "track": session.track.name,
+        "config": PRESETS[settings.config].to_dict(),
+        "vehicle": vehicle.name, "vehicle_sha256": _fingerprint(vehicle.to_dict()),
+        "track": session.track.name,
         "reference": {"path": str(reference_path) if reference_path else None,
                       "hashes": reference.metadata.get("hashes"),
                       "lap_time_s": reference.metadata.get("lap_time_s"),
@@ -189,6 +193,15 @@ def replay_session(session, reference, vehicle, settings: ReplaySettings, *,
     for text in warn:
         warnings.warn(text, ReplayWarning, stacklevel=2)
     return ReplayResult(solves=solves, plans=plans_df, ukf=ukf, meta=meta)
+
+
+def _fingerprint(data) -> str:
+    import hashlib
+    import json
+
+    from lapkit.fileio import jsonable
+
+    return hashlib.sha256(json.dumps(jsonable(data), sort_keys=True).encode()).hexdigest()
 
 
 def command_agreement(solves: pd.DataFrame) -> dict:
