@@ -38,6 +38,7 @@ def test_segments_cover_every_instant_once_after_their_warm_up():
         assert t[seg[warm]] - t[seg[0]] == pytest.approx(1.0)
 
 
+@pytest.mark.slow
 def test_two_workers_give_the_serial_run(files, thw_reference):
     session_path, ref_path = files
     _, vehicle, _, reference = thw_reference
@@ -119,17 +120,39 @@ def test_cli_writes_four_files_and_refuses_bad_input(files, tmp_path):
     assert plans.groupby("solve").size().eq(21).all()  # 20 intervals, 21 nodes
     # again without --force: one line, exit 2, the files untouched
     before = out.stat().st_mtime_ns
-    again = _lapkit("replay", session_path, "--reference", ref_path, "-o", out)
-    assert again.returncode == 2 and again.stderr.count("\n") == 1
-    assert "exists" in again.stderr and out.stat().st_mtime_ns == before
-    bad = _lapkit("replay", session_path, "--reference", ref_path, "-o", tmp_path / "r.json")
-    assert bad.returncode == 2 and "must end in .parquet" in bad.stderr
-    missing = _lapkit("replay", tmp_path / "nope.parquet", "--reference", ref_path, "-o",
+    code, err = _main("replay", session_path, "--reference", ref_path, "-o", out)
+    assert code == 2 and err.count("\n") == 1
+    assert "exists" in err and out.stat().st_mtime_ns == before
+    code, err = _main("replay", session_path, "--reference", ref_path, "-o", tmp_path / "r.json")
+    assert code == 2 and "must end in .parquet" in err
+    code, err = _main("replay", tmp_path / "nope.parquet", "--reference", ref_path, "-o",
                       tmp_path / "x.parquet")
-    assert missing.returncode == 2 and "no such session file" in missing.stderr
-    lap = _lapkit("replay", session_path, "--reference", ref_path, "--lap", 7, "-o",
-                  tmp_path / "x.parquet")
-    assert lap.returncode == 2 and "no lap 7" in lap.stderr
+    assert code == 2 and "no such session file" in err
+    code, err = _main("replay", session_path, "--reference", ref_path, "--lap", 7, "-o",
+                      tmp_path / "x.parquet")
+    assert code == 2 and "no lap 7" in err
+
+
+def _main(*args) -> tuple[int, str]:
+    """The console entry point in this process (the refusals come before any solve):
+    ``(exit code, stderr)``."""
+    import contextlib
+    import io
+
+    from lapkit.cli import main
+
+    err = io.StringIO()
+    argv = sys.argv
+    sys.argv = ["lapkit", *map(str, args)]
+    try:
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            main()
+        code = 0
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    finally:
+        sys.argv = argv
+    return code, err.getvalue()
 
 
 def test_cli_refuses_a_reference_of_another_track(files, tmp_path):
@@ -140,6 +163,7 @@ def test_cli_refuses_a_reference_of_another_track(files, tmp_path):
     meta = json.loads(ref_path.with_suffix(".json").read_text())
     meta["track"] = "monza"
     other.with_suffix(".json").write_text(json.dumps(meta))
-    run = _lapkit("replay", session_path, "--reference", other, "-o", tmp_path / "x.parquet")
-    assert run.returncode == 2
-    assert "the reference is of track 'monza', the session of 'thunderhill_west'" in run.stderr
+    code, err = _main("replay", session_path, "--reference", other, "-o",
+                      tmp_path / "x.parquet")
+    assert code == 2
+    assert "the reference is of track 'monza', the session of 'thunderhill_west'" in err
