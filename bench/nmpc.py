@@ -22,8 +22,12 @@
 Times are wall-clock times of the solver call (``PlanResult.solve_time_s``; for the split
 RTI, ``rti-hpipm``, its feedback phase); the ``cpu`` column is the process CPU time of the
 whole ``solve_from`` call (warm start, parameter filling and the split RTI's preparation for
-the next call included), less sensitive to other jobs on the machine. BLAS and OpenMP run single-
-threaded (``OPENBLAS_NUM_THREADS=1``, ``OMP_NUM_THREADS=1`` unless set).
+the next call included), less sensitive to other jobs on the machine. The ``plan`` columns
+are the whole ``Nmpc.plan`` call, what a controller (or a replay) pays per step: the
+lookahead from the recorded *measured* state (timed; its result is set aside so that every
+row solves the same recorded initial states) plus the whole ``solve_from`` call, wall and CPU,
+median / p95 / p99. BLAS and OpenMP run single-threaded (``OPENBLAS_NUM_THREADS=1``,
+``OMP_NUM_THREADS=1`` unless set).
 
 Ratios are against the first row, the paper's configuration (IPOPT + MUMPS, no compilation,
 warm start from the previous primal solution, 50 iterations), in the same run: median of
@@ -78,8 +82,9 @@ def record_sequence(distance_m: float, s_start: float):
             "failures": ctl.failures, "fraction_outside_bounds": float(outside),
             "reference_time_s": float(reference.at([s_start + distance_m], "t_s")[0, 0]
                                       - reference.at([s_start], "t_s")[0, 0])}
-    return (track, vehicle, reference, mu, list(zip(record.solve_x0, record.solve_s0,
-                                                    strict=True)), loop)
+    return (track, vehicle, reference, mu,
+            list(zip(record.solve_x0, record.solve_s0, record.measured_x, record.measured_s,
+                     strict=True)), loop)
 
 
 def resolve(name: str):
@@ -105,8 +110,9 @@ def build(name, track, vehicle, reference, mu, sequence):
     setup_s = time.perf_counter() - start
     for w in caught:
         print(f"  warning: {w.message}", file=sys.stderr)
-    x0, s0 = sequence[0]
-    warm.solve_from(x0, s0, mu[0], mu[1])  # first-call allocations, untimed
+    x0, s0, xm, sm = sequence[0]
+    warm.lookahead(xm, sm, mu[0], mu[1])  # first-call allocations, untimed
+    warm.solve_from(x0, s0, mu[0], mu[1])
     ctl = Nmpc(vehicle, track, reference, config=config)  # a fresh warm-start chain
     compiled = bool(getattr(ctl.backend, "compiled", config.compiled))
     return ctl, {"setup_s": setup_s, "compiled": compiled}
@@ -114,14 +120,23 @@ def build(name, track, vehicle, reference, mu, sequence):
 
 def run(controllers: dict, mu, sequence, interleaved: bool = True) -> dict:
     raw = {name: {"times": [], "cpu": [], "iterations": [], "statuses": [], "objectives": [],
-                  "preparation": [], "functions": {}} for name in controllers}
+                  "preparation": [], "plan": [], "plan_cpu": [], "lookahead": [],
+                  "functions": {}} for name in controllers}
 
-    def one(name, x0, s0):
+    def one(name, x0, s0, x_measured, s_measured):
         ctl = controllers[name]
-        cpu = time.process_time()
+        # the plan call is the lookahead and solve_from (Nmpc.plan); the lookahead's own
+        # result is set aside so that every row solves the recorded initial state
+        wall, cpu_la = time.perf_counter(), time.process_time()
+        ctl.lookahead(x_measured, s_measured, mu[0], mu[1])
+        lookahead_s, cpu_la = time.perf_counter() - wall, time.process_time() - cpu_la
+        wall, cpu = time.perf_counter(), time.process_time()
         r = ctl.solve_from(x0, s0, mu[0], mu[1])
-        cpu = time.process_time() - cpu
+        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
         out = raw[name]
+        out["plan"].append(lookahead_s + wall)
+        out["plan_cpu"].append(cpu_la + cpu)
+        out["lookahead"].append(lookahead_s)
         out["times"].append(r.solve_time_s)
         out["preparation"].append(r.preparation_time_s)  # split RTI: after the call
         out["cpu"].append(cpu)
@@ -139,18 +154,19 @@ def run(controllers: dict, mu, sequence, interleaved: bool = True) -> dict:
                     acc[1] += stats.get(f"n_call_{fn}", 0)
 
     if interleaved:
-        for i, (x0, s0) in enumerate(sequence):
+        for i, state in enumerate(sequence):
             for name in controllers:
-                one(name, x0, s0)
+                one(name, *state)
             if (i + 1) % 100 == 0:
                 print(f"  {i + 1}/{len(sequence)} states", file=sys.stderr)
     else:
         for name in controllers:
-            for x0, s0 in sequence:
-                one(name, x0, s0)
+            for state in sequence:
+                one(name, *state)
             print(f"  {name} done", file=sys.stderr)
     for name, out in raw.items():
-        for key in ("times", "cpu", "iterations", "objectives", "preparation"):
+        for key in ("times", "cpu", "iterations", "objectives", "preparation", "plan",
+                    "plan_cpu", "lookahead"):
             out[key] = np.asarray(out[key], dtype=float)
         out["failures"] = controllers[name].failures
     return raw
@@ -172,6 +188,14 @@ def summarise(name, raw, tight, base, info):
         # split RTI: the call is the feedback phase; this adds the preparation run after it
         "median_with_preparation_ms": float(np.median(t + raw["preparation"] * 1e3)),
         "cpu_median_ms": float(np.median(raw["cpu"]) * 1e3),
+        # the whole Nmpc.plan call: lookahead + solve_from (preparation included)
+        "plan_median_ms": float(np.median(raw["plan"]) * 1e3),
+        "plan_p95_ms": float(np.percentile(raw["plan"], 95) * 1e3),
+        "plan_p99_ms": float(np.percentile(raw["plan"], 99) * 1e3),
+        "plan_cpu_median_ms": float(np.median(raw["plan_cpu"]) * 1e3),
+        "plan_cpu_p95_ms": float(np.percentile(raw["plan_cpu"], 95) * 1e3),
+        "plan_cpu_p99_ms": float(np.percentile(raw["plan_cpu"], 99) * 1e3),
+        "lookahead_median_ms": float(np.median(raw["lookahead"]) * 1e3),
         "median_iterations": float(np.median(raw["iterations"])),
         "failures": int(raw["failures"]), "solves": len(t),
         "median_objective_gap": float(np.median(gap)) if len(gap) else None,
@@ -185,10 +209,12 @@ def summarise(name, raw, tight, base, info):
         row["functions"] = functions
     if base is None:
         row["speedup_median"] = row["speedup_p99"] = row["speedup_cpu"] = 1.0
+        row["speedup_plan"] = 1.0
     else:
         row["speedup_median"] = base["median_ms"] / row["median_ms"]
         row["speedup_cpu"] = base["cpu_median_ms"] / row["cpu_median_ms"]
         row["speedup_p99"] = base["p99_ms"] / row["p99_ms"]
+        row["speedup_plan"] = base["plan_median_ms"] / row["plan_median_ms"]
     return row
 
 
@@ -252,7 +278,7 @@ def main(argv=None) -> int:
 def format_table(rows) -> str:
     header = (f"{'config':<18} {'median':>8} {'p90':>8} {'p99':>8} {'max':>8} {'iter':>5} "
               f"{'fail':>5} {'gap med':>8} {'gap p99':>8} {'×median':>8} {'×p99':>6} {'cpu':>7} "
-              f"{'×cpu':>6}")
+              f"{'×cpu':>6} {'plan':>7} {'p95':>7} {'p99':>7} {'plan cpu':>8} {'×plan':>6}")
     lines = [header, "-" * len(header)]
     for r in rows:
         def gap(v):
@@ -263,7 +289,10 @@ def format_table(rows) -> str:
             f"{r['p99_ms']:>6.1f}ms {r['max_ms']:>6.1f}ms {r['median_iterations']:>5.0f} "
             f"{r['failures']:>5d} {gap(r['median_objective_gap']):>8} "
             f"{gap(r['p99_objective_gap']):>8} {r['speedup_median']:>7.2f}x "
-            f"{r['speedup_p99']:>5.2f}x {r['cpu_median_ms']:>5.1f}ms {r['speedup_cpu']:>5.2f}x")
+            f"{r['speedup_p99']:>5.2f}x {r['cpu_median_ms']:>5.1f}ms {r['speedup_cpu']:>5.2f}x "
+            f"{r['plan_median_ms']:>5.1f}ms {r['plan_p95_ms']:>5.1f}ms "
+            f"{r['plan_p99_ms']:>5.1f}ms {r['plan_cpu_median_ms']:>6.1f}ms "
+            f"{r['speedup_plan']:>5.2f}x")
     return "\n".join(lines)
 
 

@@ -43,6 +43,7 @@ class RoadSampler:
             self._road[-1] = self._road[0]
         self._col = {name: j for j, name in enumerate(self.FIELDS)}
         self._ref_tables: dict[str, np.ndarray] = {}
+        self._ref_stack: dict[tuple[str, ...], np.ndarray] = {}
         if reference is not None:
             self._ref_L = float(reference.length_m)
             self._ref_s = np.append(reference.s_m, self._ref_L)
@@ -64,17 +65,28 @@ class RoadSampler:
         lo, hi = self._road[i][:, cols], self._road[i + 1][:, cols]
         return lo + f * (hi - lo)
 
+    def grid_rows(self, first: int, count: int, *fields: str) -> np.ndarray:
+        """(count, len(fields)) rows ``first … first + count − 1`` of the track table, the
+        values at ``s = i · step_m`` (periodic for a closed track, clipped for an open one);
+        linear interpolation between them is :meth:`track_at`."""
+        i = np.arange(first, first + count)
+        n = len(self._s) - 1
+        i = np.mod(i, n) if self.closed else np.clip(i, 0, n)
+        return self._road[i][:, [self._col[name] for name in (fields or self.FIELDS)]]
+
     def road(self, s) -> dict[str, np.ndarray]:
         """:attr:`FIELDS` and ``ay_ff_mps2`` (the reference's ``ay_mps2``, 0 without one)
         at ``s`` (scalar or array), each an array of ``s``'s length."""
         vals = self.track_at(s)
         out = {name: vals[:, j] for j, name in enumerate(self.FIELDS)}
-        out["ay_ff_mps2"] = self._ay(s, len(vals))
+        out["ay_ff_mps2"] = self.ay_ff(s)
         return out
 
-    def _ay(self, s, n: int) -> np.ndarray:
+    def ay_ff(self, s) -> np.ndarray:
+        """The feed-forward lateral acceleration at ``s``: the reference's ``ay_mps2`` (0
+        without a reference)."""
         if self.reference_result is None:
-            return np.zeros(n)
+            return np.zeros(np.atleast_1d(np.asarray(s, dtype=float)).shape)
         return self.reference(s, "ay_mps2")[:, 0]
 
     # -- the reference -----------------------------------------------------------------------
@@ -102,12 +114,14 @@ class RoadSampler:
         grid = self._ref_s
         i = np.clip(np.searchsorted(grid, sw, side="right") - 1, 0, len(grid) - 2)
         f = (sw - grid[i]) / (grid[i + 1] - grid[i])
-        out = np.empty((len(s), len(columns)))
-        for j, name in enumerate(columns):
-            tab = self._ref_table(name)
-            out[:, j] = tab[i] + f * (tab[i + 1] - tab[i])
-            if name == "t_s":
-                out[:, j] += laps * self._ref_lap_s
+        tab = self._ref_stack.get(columns)
+        if tab is None:  # the columns side by side, one gather for all of them
+            tab = np.column_stack([self._ref_table(name) for name in columns])
+            self._ref_stack[columns] = tab
+        lo = tab[i]
+        out = lo + f[:, None] * (tab[i + 1] - lo)
+        if "t_s" in columns:
+            out[:, columns.index("t_s")] += laps * self._ref_lap_s
         return out
 
     # -- the model's parameter vector -----------------------------------------------------------

@@ -63,16 +63,17 @@ def _library_names(setup, settings, monkeypatch, tmp_path, configs=CONFIGS) -> l
 def test_one_build_serves_every_setting(setup, monkeypatch, tmp_path):
     default = _library_names(setup, NmpcSettings(), monkeypatch, tmp_path)
     study = _library_names(setup, STUDY, monkeypatch, tmp_path)
-    # the IPOPT full/compact, fatrop, RTI stage (4) and Newton libraries (twice: the
-    # consistent warm start's and the RTI's)
-    assert len(set(default)) >= 8
+    # the IPOPT full/compact, fatrop, RTI stage (4) and Newton libraries (the consistent
+    # warm start's is the RTI's) and the lookahead (every configuration's)
+    assert len(set(default)) == 9
     assert study == default
     # the horizon's steps are structural in the interior-point NLP: another horizon is
-    # another library (the test tells libraries apart)
+    # another library (the test tells libraries apart); the lookahead is the vehicle's only
     steps = NmpcSettings(steps_m=(3.0,) * 6 + (7.0,) * 14)
     other = _library_names(setup, steps, monkeypatch, tmp_path, configs=("ipopt-warm-c",))
-    assert len(other) == 1 and other[0].startswith("lapkit_nmpc_ipopt-")
-    assert other[0] not in default
+    ipopt = [name for name in other if name.startswith("lapkit_nmpc_ipopt-")]
+    assert len(ipopt) == 1 and ipopt[0] not in default
+    assert set(other) - set(ipopt) <= set(default)
 
 
 def _node_utilisation(vehicle, track, reference, result):

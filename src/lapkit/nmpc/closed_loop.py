@@ -33,6 +33,9 @@ class LoopRecord:
     states: list[np.ndarray] = field(default_factory=list)
     solve_x0: list[np.ndarray] = field(default_factory=list)  #: lookahead states solved from
     solve_s0: list[float] = field(default_factory=list)
+    #: the measured state and s at every call (what Nmpc.plan is given)
+    measured_x: list[np.ndarray] = field(default_factory=list)
+    measured_s: list[float] = field(default_factory=list)
     results: list[PlanResult] = field(default_factory=list)
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -53,6 +56,8 @@ def run_closed_loop(ctl: Nmpc, x_start: np.ndarray, s_start: float, distance_m: 
     step = 0
     while s - s_start < distance_m:
         if step % every == 0:
+            record.measured_x.append(x.copy())
+            record.measured_s.append(s)
             x0, s0 = ctl.lookahead(x, s, mu_front, mu_rear)
             record.solve_x0.append(x0)
             record.solve_s0.append(s0)

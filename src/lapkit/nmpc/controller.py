@@ -20,16 +20,26 @@ import numpy as np
 from lapkit.codegen import compile_dependencies, warn_uncompiled
 from lapkit.errors import LapkitError
 from lapkit.model import INPUT_NAMES, IP, IX, NU, NX, STATE_NAMES, NumericModel
+from lapkit.nmpc.buffered import BufferedFunction
+from lapkit.nmpc.lookahead import (
+    FAR,
+    INTERVALS,
+    LOOKAHEAD_SUBSTEPS,
+    MEASURED,
+    ROAD_ROWS,
+    UNMEASURED,
+    breakpoints,
+    build_lookahead,
+    pack,
+    road_window,
+    sample_points,
+)
 from lapkit.nmpc.problem import NmpcProblem, fill_parameters, node_positions
 from lapkit.nmpc.settings import PRESETS, NmpcSettings, SolverConfig
 from lapkit.nmpc.stage_newton import StageNewton
 from lapkit.road import RoadSampler
 
-#: States taken from the measurement (the rest come from the current plan), paper III-B-1.
-MEASURED = tuple(IX[k] for k in ("yaw_rate_radps", "speed_mps", "sideslip_rad", "e_m",
-                                 "dphi_rad"))
 SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
-LOOKAHEAD_SUBSTEPS = 5
 #: split RTI: the next call's s0 is predicted as this call's plus the last advance; a call
 #: further than this from the prediction is linearised afresh
 SPLIT_S_TOLERANCE_M = 0.25
@@ -52,6 +62,16 @@ class PlanResult:
     #: split RTI: the preparation phase run after this call for the next one (seconds);
     #: ``solve_time_s`` is then the feedback phase alone
     preparation_time_s: float = 0.0
+
+
+def _interp_rows(grid: np.ndarray, table: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Rows of ``table`` (one per ``grid`` point) linearly interpolated at ``s`` (inside the
+    grid; outside it the end rows): np.interp of every column with one index search."""
+    i = np.clip(np.searchsorted(grid, s, side="right") - 1, 0, len(grid) - 2)
+    g0 = grid[i]
+    f = np.clip((s - g0) / (grid[i + 1] - g0), 0.0, 1.0)[:, None]
+    lo = table[i]
+    return lo + f * (table[i + 1] - lo)
 
 
 class _InteriorPointBackend:
@@ -150,7 +170,18 @@ class Nmpc:
         else:
             self.backend = _InteriorPointBackend(self.problem, self.config)
         self.numeric = NumericModel(vehicle)
+        self._lookahead_fn = BufferedFunction(self._build_lookahead())
+        self.lookahead_fallbacks = 0  #: lookaheads integrated in numpy (window too short)
         self.margin_m = 0.5 * vehicle.chassis.body_width_m + self.settings.edge_clearance_m
+        lay = self.problem.layout
+
+        def rows(part, count):  # (count, width) positions in w of part(k), k < count
+            return np.vstack([np.arange(part(k).start, part(k).stop) for k in range(count)])
+
+        #: positions in w of x_k, u_{k−1} (k ≤ n) and u_k, ξ_k, ζ_k (k < n): the warm start
+        self._w_index = (rows(lay.x, lay.n + 1), rows(lay.u_prev, lay.n + 1),
+                         rows(lay.u, lay.n), rows(lay.xi, lay.n), rows(lay.zeta, lay.n))
+        self._lbw, self._ubw = self.problem.nlp["lbw"], self.problem.nlp["ubw"]
         self.plan_s: np.ndarray | None = None
         self.plan_x: np.ndarray | None = None
         self.plan_u: np.ndarray | None = None
@@ -190,8 +221,7 @@ class Nmpc:
             if plan_s is None:
                 out[mask] = self.road.reference(s[mask], *STATE_NAMES)
             else:
-                out[mask] = np.column_stack([np.interp(s[mask], plan_s, plan_x[:, j])
-                                             for j in range(NX)])
+                out[mask] = _interp_rows(plan_s, plan_x, s[mask])
         return out
 
     def _plan_inputs(self, s: np.ndarray, plans=None) -> np.ndarray:
@@ -217,10 +247,60 @@ class Nmpc:
         return out
 
     # -- lookahead (paper III-B-1) -------------------------------------------------------------
+    def _build_lookahead(self) -> ca.Function:
+        fn = build_lookahead(self.problem.model, NU)
+        if self.config.compiled:
+            from lapkit.codegen import CFLAGS, compiled_function
+
+            try:
+                return compiled_function(fn, "lapkit_nmpc_lookahead", flags=CFLAGS,
+                                         fallback=False)
+            except LapkitError as err:  # the SX function; one warning per configuration
+                if getattr(self.backend, "compiled", False):
+                    warn_uncompiled(f"solver configuration {self.config.name!r}: the "
+                                    "lookahead", err)
+        return fn
+
     def lookahead(self, x_measured: np.ndarray, s_m: float, mu_front: float,
                   mu_rear: float) -> tuple[np.ndarray, float]:
         """Integrate the measured r, V, β, e, Δφ forward by ``t_lookahead`` with the model and
-        the plan's inputs; δ, τ, brakes, dF_z and ω_r come from the plan at the new ``s``."""
+        the plan's inputs; δ, τ, brakes, dF_z and ω_r come from the plan at the new ``s``.
+        One CasADi call (lapkit.nmpc.lookahead) on the plan and the road over the window the
+        car can reach; a window the function cannot take (more pieces, or the car faster than
+        it allows) is integrated in numpy (:meth:`lookahead_numpy`, the same steps)."""
+        x_measured = np.asarray(x_measured, dtype=float)
+        s = float(s_m)
+        speed = abs(float(x_measured[IX["speed_mps"]]))
+        hi = s + self.settings.lookahead_s * (1.5 * speed + 2.0) + 0.5
+        if np.isfinite(hi):
+            road_s0, road_step, road = road_window(self.road, s)
+            hi = min(hi, road_s0 + (ROAD_ROWS - 1) * road_step)
+            b = breakpoints(s, hi, road=self.road, plans=self._plans)
+            if len(b) < INTERVALS:
+                edges = np.concatenate([[-FAR], b, [FAR]])
+                a, c = sample_points(edges, s, hi)
+                k = len(a)
+                pts = np.concatenate([a, c, [s]])
+                X = self._plan_states(pts)
+                # the pieces' columns: the plan's unmeasured states and inputs, a_y
+                cols = np.column_stack([X[:-1, list(UNMEASURED)], self._plan_inputs(pts[:-1]),
+                                        self.road.ay_ff(pts[:-1])])
+                e, anchor, value, slope = pack(edges, a, c, cols[:k], cols[k:])
+                x = X[-1]
+                x[list(MEASURED)] = x_measured[list(MEASURED)]
+                pg = [mu_front, mu_rear, float(self.settings.tau_bb),
+                      float(self.settings.load_transfer)]
+                dt = self.settings.lookahead_s / LOOKAHEAD_SUBSTEPS
+                x_end, s_end, s_max = self._lookahead_fn(x, s, e, anchor, value, slope,
+                                                         road_s0, road_step, road, pg, dt)
+                if s_max[0] < hi:
+                    return x_end, float(s_end[0])
+        self.lookahead_fallbacks += 1
+        return self.lookahead_numpy(x_measured, s_m, mu_front, mu_rear)
+
+    def lookahead_numpy(self, x_measured: np.ndarray, s_m: float, mu_front: float,
+                        mu_rear: float) -> tuple[np.ndarray, float]:
+        """:meth:`lookahead` step by step in numpy (Heun, ``LOOKAHEAD_SUBSTEPS``)."""
         x = self._plan_states(np.array([s_m]))[0]
         x[list(MEASURED)] = np.asarray(x_measured)[list(MEASURED)]
         s = float(s_m)
@@ -262,23 +342,21 @@ class Nmpc:
                    from_reference: bool = False) -> np.ndarray:
         """Previous solution shifted to the new nodes (else, or ``from_reference``, the
         reference)."""
-        lay, prob = self.problem.layout, self.problem
+        prob, (ix, iu_prev, iu, ixi, ize) = self.problem, self._w_index
         plans = () if from_reference else None
         s_nodes = node_positions(s0, prob.steps)
         s_stage = s_nodes[:-1] + 0.5 * prob.steps
-        X = self._plan_states(s_nodes, plans)
+        X = self._plan_states(np.concatenate([s_nodes, s_stage]), plans)
+        X, XI = X[:len(s_nodes)], X[len(s_nodes):]
         X[0] = x0
-        XI = self._plan_states(s_stage, plans)
         U = self._plan_inputs(s_nodes[:-1], plans)
-        w = np.zeros(lay.n_w)
-        for k in range(lay.n + 1):
-            w[lay.x(k)] = X[k]
-            w[lay.u_prev(k)] = u_prev if k == 0 else U[k - 1]
-            if k < lay.n:
-                w[lay.u(k)] = U[k]
-                w[lay.xi(k)] = XI[k]
-                w[lay.zeta(k)] = X[k + 1]
-        return np.clip(w / prob.scale, prob.nlp["lbw"], prob.nlp["ubw"])
+        w = np.zeros(prob.layout.n_w)
+        w[ix] = X
+        w[iu_prev] = np.vstack([u_prev, U])
+        w[iu] = U
+        w[ixi] = XI
+        w[ize] = X[1:]
+        return np.clip(w / prob.scale, self._lbw, self._ubw)
 
     def plan(self, x_measured: np.ndarray, s_m: float, mu_front: float,
              mu_rear: float, *, u_prev: np.ndarray | None = None) -> PlanResult:
@@ -292,23 +370,24 @@ class Nmpc:
         self.calls += 1
         if u_prev is None:
             u_prev = self._plan_inputs(np.array([s0]))[0]
-        P = fill_parameters(self.problem, x0=x0, u_prev=u_prev, s0=s0, mu_front=mu_front,
-                            mu_rear=mu_rear, road=self.road, margin_m=self.margin_m)
-        self.last_parameters = P  #: the NLP's parameter vector of the latest call
         split = getattr(self.backend, "split", False)
-        s_measured, out = s0, None
+        s_measured, out, P = s0, None, None
         if split and self._prepared_s0 is not None and \
                 abs(self._prepared_s0 - s0) <= SPLIT_S_TOLERANCE_M:
             # real-time iteration, feedback phase: the QP prepared at the predicted s0 with
-            # the measured state (the plan's nodes stay the prepared ones, ≤ 0.25 m off)
-            out = self.backend.feedback(P)
+            # the measured state (the plan's nodes stay the prepared ones, ≤ 0.25 m off).
+            # The plan is the prepared problem's: its nodes, track and μ̂ (one call old), with
+            # the measured initial state and previous input
+            P_fb = np.concatenate([x0, u_prev, self._prepared_p[NX + NU:]])
+            out = self.backend.feedback(P_fb)
             if out is not None:
-                # the plan is the prepared problem's: its nodes, track and μ̂ (one call old),
-                # with the measured initial state and previous input
-                s0 = self._prepared_s0
-                P = np.concatenate([P[:NX + NU], self._prepared_p[NX + NU:]])
-                self.last_parameters = P
+                s0, P = self._prepared_s0, P_fb
         self._prepared_s0 = self._prepared_p = None
+        if P is None:
+            P = fill_parameters(self.problem, x0=x0, u_prev=u_prev, s0=s0,
+                                mu_front=mu_front, mu_rear=mu_rear, road=self.road,
+                                margin_m=self.margin_m)
+        self.last_parameters = P  #: the NLP's parameter vector of the latest call
         if out is None:
             w0 = self.warm_start(s0, x0, u_prev)
             lam_x, lam_g = self._lam if self._lam is not None else (None, None)
@@ -323,13 +402,11 @@ class Nmpc:
             iters, elapsed = iters + iters2, elapsed + elapsed2
         w = w * self.problem.scale
         ok = status in SUCCESS and bool(np.all(np.isfinite(w)))
-        lay = self.problem.layout
         s_nodes = node_positions(s0, self.problem.steps)
         if ok:
             self._w, self._lam = w / self.problem.scale, (lam_x, lam_g)
             self.plan_s = s_nodes
-            self.plan_x = np.vstack([w[lay.x(k)] for k in range(lay.n + 1)])
-            self.plan_u = np.vstack([w[lay.u(k)] for k in range(lay.n)])
+            self.plan_x, self.plan_u = w[self._w_index[0]], w[self._w_index[2]]
             self._plans.appendleft((self.plan_s, self.plan_x, self.plan_u))
         else:
             self.failures += 1

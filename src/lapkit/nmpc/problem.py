@@ -407,6 +407,11 @@ def node_positions(s0: float, steps: np.ndarray) -> np.ndarray:
     return s0 + np.concatenate([[0.0], np.cumsum(steps)])
 
 
+#: the reference in P: a_y, V, τ_bf, τ_br at the nodes; a_y, τ̇_bf, τ̇_br at the stages
+_REFERENCE_COLUMNS = ("ay_mps2", "speed_mps", "brake_torque_front_nm", "brake_torque_rear_nm",
+                      "brake_torque_rate_front_nmps", "brake_torque_rate_rear_nmps")
+
+
 def settings_vector(settings: NmpcSettings) -> np.ndarray:
     """The settings block of ``P`` (``SETTING_NAMES``) of ``settings``."""
     values = {"mu_limit": settings.mu_limit, "max_sideslip_rad": settings.max_sideslip_rad,
@@ -432,10 +437,8 @@ def fill_parameters(problem: NmpcProblem, *, x0: np.ndarray, u_prev: np.ndarray,
     s_all = np.concatenate([s_nodes, s_stage])
     track = road.track_at(s_all, *ROAD, "width_left_m", "width_right_m")
     n1 = lay.n + 1
-    ref_n = road.reference(s_nodes, "ay_mps2", "speed_mps", "brake_torque_front_nm",
-                           "brake_torque_rear_nm")
-    ref_s = road.reference(s_stage, "ay_mps2", "brake_torque_rate_front_nmps",
-                           "brake_torque_rate_rear_nmps")
+    ref = road.reference(s_all, *_REFERENCE_COLUMNS)
+    ref_n, ref_s = ref[:n1, :4], ref[n1:, [0, 4, 5]]
     wl, wr = track[:n1, 4], track[:n1, 5]
     node = np.column_stack([track[:n1, :4], ref_n[:, 0], -(wr - margin_m), wl - margin_m,
                             ref_n[:, 1:]])

@@ -37,6 +37,7 @@ import casadi as ca
 import numpy as np
 
 from lapkit.model import IX, NU, NX
+from lapkit.nmpc.buffered import BufferedFunction
 from lapkit.nmpc.problem import NS, NmpcProblem
 from lapkit.nmpc.settings import SolverConfig
 from lapkit.nmpc.stage_newton import (
@@ -160,7 +161,9 @@ class RealTimeIteration:
             lin_t = compiled_function(lin_t, "lapkit_rti_stage_terminal", flags=CFLAGS)
             ev_r = compiled_function(ev_r, "lapkit_rti_eval", flags=CFLAGS)
             ev_t = compiled_function(ev_t, "lapkit_rti_eval_terminal", flags=CFLAGS)
-        self._lin, self._ev = (lin_r, lin_t), (ev_r, ev_t)
+        # called on numpy memory (lapkit.nmpc.buffered): no DM conversion per argument
+        self._lin = (BufferedFunction(lin_r), BufferedFunction(lin_t))
+        self._ev = (BufferedFunction(ev_r), BufferedFunction(ev_t))
         # bounds of G (per stage: dynamics, then path) and the sparsity of A and H
         lbg, ubg = [], []
         for k in range(n):
@@ -188,20 +191,11 @@ class RealTimeIteration:
         rows, cols = np.concatenate(rows), np.concatenate(cols)
         self.a_sparsity, mapping = ca.Sparsity.triplet(self.n_g, self.nred, rows.tolist(),
                                                        cols.tolist(), False)
-        # A from the stage Jacobians without leaving CasADi (numpy conversions cost ~0.1 µs
-        # per entry): the nonzeros in triplet order, permuted to the sparsity's order
-        m, br, bt, ngr = n - 1, self.block_sizes[0], self.block_sizes[n - 1], self.ng[0]
-        dFr, dpr = ca.MX.sym("dFr", NXQ, br * m), ca.MX.sym("dpr", ngr, br * m)
-        dFt, dpt = ca.MX.sym("dFt", NXQ, bt), ca.MX.sym("dpt", self.ng[n - 1], bt)
-        minus = ca.MX(-ca.DM.ones(NXQ))
-        parts = []
-        for k in range(m):
-            parts += [ca.vec(dFr[:, k * br:(k + 1) * br].T), minus,
-                      ca.vec(dpr[:, k * br:(k + 1) * br].T)]
-        parts += [ca.vec(dFt.T), minus, ca.vec(dpt.T)]
-        vals = ca.vertcat(*parts)
-        self._assemble_a = ca.Function("rti_assemble_a", [dFr, dpr, dFt, dpt],
-                                       [ca.MX(self.a_sparsity, vals[list(mapping)])])
+        # A's nonzeros from the stage Jacobians: the triplet order (per stage: dF row-major,
+        # −I, dpath row-major) permuted to the sparsity's order
+        self._a_map = np.asarray(mapping, dtype=np.intp)
+        self._a_rows, self._a_cols = (np.asarray(v, dtype=np.intp)
+                                      for v in self.a_sparsity.get_triplet())
         self.h_sparsity = ca.diagcat(*[ca.Sparsity.dense(b, b) for b in self.block_sizes])
         nx_list = [NXQ] * (n + 1)
         nu_list = [*self.nv, 0]
@@ -221,7 +215,12 @@ class RealTimeIteration:
                                {**qp_dims, "hpipm": {"iter_max": 60, "mode": "speed",
                                                      "res_g_max": 1e-6, "res_b_max": 1e-6,
                                                      "res_d_max": 1e-6, "res_m_max": 1e-6}})
-        self._eye = ca.DM.eye(self.nred)
+        h_rows, h_cols = (np.asarray(v) for v in self.h_sparsity.get_triplet())
+        self._h_diag = np.flatnonzero(h_rows == h_cols)  #: the diagonal among H's nonzeros
+        self._qp_buf = {False: BufferedFunction(self.qp, fresh_memory=True),
+                        True: BufferedFunction(self.qp_rti, fresh_memory=True)}
+        self._qp_in = {name: i for i, name in enumerate(self.qp.name_in())}
+        self._qp_out = {name: i for i, name in enumerate(self.qp.name_out())}
         self._h_last = (HESSIAN_EPS * np.eye(NXQ)).ravel()
         self._build_maps()
 
@@ -344,6 +343,29 @@ class RealTimeIteration:
                                       for k in range(n)])
         self._u_idx = np.concatenate([np.arange(self.offsets[k] + NXQ,
                                                 self.offsets[k] + NXQ + NU) for k in range(n)])
+        from lapkit.nmpc.problem import GLOBAL_P
+
+        def columns(block) -> np.ndarray:  # (block size, n) positions in P
+            return np.column_stack([np.arange(block(k).start, block(k).stop)
+                                    for k in range(n)])
+
+        #: positions in P of every stage's global, node, stage and next-node blocks
+        self._p_index = (np.tile(np.arange(GLOBAL_P)[:, None], (1, n)), columns(lay.node_p),
+                         columns(lay.stage_p), columns(lambda k: lay.node_p(k + 1)))
+        #: positions in w (scaled) of every stage's ξ_k, ζ_k, (NX, n)
+        self._xi_w, self._ze_w = (self.stage_newton.w_index[p] for p in ("xi", "zeta"))
+        #: u_{k−1}'s brake rates (not in the QP) and the u_{k−1} they follow, k = 1 … n
+        self._brake_prev = (
+            np.concatenate([np.arange(lay.u_prev(k).start + N_PREV, lay.u_prev(k).stop)
+                            for k in range(1, n + 1)]),
+            np.concatenate([np.arange(lay.u(k - 1).start + N_PREV, lay.u(k - 1).stop)
+                            for k in range(1, n + 1)]))
+        self._x_scale_n = np.tile(self.scale_X[:NX], n)
+        self._u_scale_n = np.tile(prob_scale(self.problem, "u"), n)
+        #: the dynamics and path rows of every stage in G (λ of the QP)
+        self._lam_f_idx = np.column_stack([r[0] for r in self._g_rows])
+        self._lam_p_idx = np.column_stack([self._g_rows[k][1] for k in range(n - 1)])
+        self._g_order = np.concatenate([np.concatenate(r) for r in self._g_rows])
         self._xnext_idx = np.concatenate([np.arange(self.offsets[k + 1],
                                                     self.offsets[k + 1] + NXQ)
                                           for k in range(n)]).reshape(n, NXQ)
@@ -351,38 +373,33 @@ class RealTimeIteration:
     def _stage_params(self, P):
         """Per-stage parameter blocks: for the Newton map (model parameters at the stage and
         end points) and for the stage functions (global, node, stage, next-node blocks)."""
-        from lapkit.nmpc.problem import GLOBAL_P
-
-        lay = self.problem.layout
-        n = lay.n
+        P = np.asarray(P, dtype=float)
         ps, pe, hs = self.stage_newton.parameters(P)
-        pk = np.column_stack([P[lay.node_p(k)] for k in range(n)])
-        pn = np.column_stack([P[lay.node_p(k + 1)] for k in range(n)])
-        pst = np.column_stack([P[lay.stage_p(k)] for k in range(n)])
-        pg = np.tile(P[:GLOBAL_P][:, None], (1, n))
-        return {"newton": (ps, pe, hs), "stage": (pg, pk, pst, pn, hs)}
+        ig, ik, ist, inx = self._p_index
+        return {"newton": (ps, pe, hs), "stage": (P[ig], P[ik], P[ist], P[inx], hs)}
 
     def _stage_vars(self, z):
         n, b = self.problem.layout.n, self.block_sizes[0]
         o = self.offsets[n - 1]
         return (z[:o].reshape(n - 1, b).T, z[o:o + self.block_sizes[n - 1]])
 
-    def _assemble_g(self, z, F, path):
-        """``G`` per stage: ``[F_k − X_{k+1}, path_k]`` (scaled)."""
-        dyn = F.T - z[self._xnext_idx]  # (n, NXQ)
-        parts = []
-        for k in range(self.problem.layout.n):
-            parts += [dyn[k], path[k]]
-        return np.concatenate(parts)
+    def _assemble_g(self, z, F, path_r, path_t):
+        """``G`` per stage: ``[F_k − X_{k+1}, path_k]`` (scaled); ``F`` (NXQ, n), the path
+        rows of the regular stages (ng, n − 1) and of the terminal one."""
+        G = np.empty(self.n_g)
+        G[self._lam_f_idx] = F - z[self._xnext_idx].T
+        G[self._lam_p_idx] = path_r
+        G[self._g_rows[-1][1]] = path_t
+        return G
 
     def _linearise(self, z, xi, ze, mi1, mi2, lam, stage_p):
-        """QP data at ``z``: gradient, constraint Jacobian ``A``, ``G``, cost, Hessian
-        (``None`` where any of them is not finite)."""
+        """QP data at ``z``: gradient, the nonzeros of the constraint Jacobian ``A``, ``G``,
+        cost, the nonzeros of the Hessian (``None`` where any of them is not finite)."""
         n = self.problem.layout.n
         pg, pk, pst, pn, hs = stage_p["stage"]
         vr, vt = self._stage_vars(z)
-        lam_f = np.column_stack([lam[r[0]] for r in self._g_rows])
-        lam_p_r = np.column_stack([lam[self._g_rows[k][1]] for k in range(n - 1)])
+        lam_f = lam[self._lam_f_idx]
+        lam_p_r = lam[self._lam_p_idx]
         lam_p_t = lam[self._g_rows[n - 1][1]]
         m = n - 1
         cut = m * NX
@@ -391,27 +408,34 @@ class RealTimeIteration:
                              pn[:, :m], hs[:, :m])
         out_t = self._lin[1](vt, xi[:, m], ze[:, m], mi1[:, cut:], mi2[:, cut:], lam_f[:, m],
                              lam_p_t, pg[:, m], pk[:, m], pst[:, m], pn[:, m], hs[0, m])
+        # the outputs are column-major nonzeros (lapkit.nmpc.buffered)
         Fr, dFr, pr, dpr, Jr, gr, Hr = out_r
         Ft, dFt, pt, dpt, Jt, gt, Ht = out_t
-        A = self._assemble_a(dFr, dpr, dFt, dpt)
-        br = self.block_sizes[0]
-        F = np.column_stack([Fr.full(), Ft.full()])
-        pr = pr.full()
-        path = [pr[:, k] for k in range(m)] + [pt.full().ravel()]
-        G = self._assemble_g(z, F, path)
-        f = float(np.sum(Jr.full()) + float(Jt))
-        grad = np.concatenate([gr.full().T.ravel(), gt.full().ravel(), np.zeros(NXQ)])
-        Hr, Ht = Hr.full(), Ht.full()
+        br, bt = self.block_sizes[0], self.block_sizes[n - 1]
+        ngr, ngt = self.ng[0], self.ng[n - 1]
+        f = float(np.sum(Jr) + np.sum(Jt))
+        grad = np.concatenate([gr, gt, np.zeros(NXQ)])  # (b, m) column-major = stage order
+        F = np.column_stack([Fr.reshape(NXQ, m, order="F"), Ft])
+        G = self._assemble_g(z, F, pr.reshape(ngr, m, order="F"), pt)
         if not (np.all(np.isfinite(Hr)) and np.all(np.isfinite(Ht)) and np.isfinite(f)
                 and np.all(np.isfinite(grad)) and np.all(np.isfinite(G))):
             return None  # a derivative overflowed at this point: the caller reports it
+        # A: per stage dF row-major, −I, dpath row-major (the triplet order), permuted
+        dF_k = _blocks(dFr, NXQ, m, br).reshape(m, -1)
+        dp_k = _blocks(dpr, ngr, m, br).reshape(m, -1)
+        minus = np.full((m, NXQ), -1.0)
+        vals = np.concatenate([np.concatenate([dF_k, minus, dp_k], axis=1).ravel(),
+                               dFt.reshape(NXQ, bt, order="F").ravel(), minus[0],
+                               dpt.reshape(ngt, bt, order="F").ravel()])
+        A = vals[self._a_map]
+        Hr = _blocks(Hr, br, m, br)
+        Ht = Ht.reshape(bt, bt, order="F")
         if self.hessian_mode == "gauss-newton":
-            Br, Bt = Hr.reshape(br, m, br).transpose(1, 0, 2), Ht
+            Br, Bt = Hr, Ht
         else:
-            Br = _clip(Hr.reshape(br, m, br).transpose(1, 0, 2))
+            Br = _clip(Hr)
             Bt = _clip(Ht[None])[0]
-        hnz = np.concatenate([Br.transpose(0, 2, 1).ravel(), Bt.T.ravel(), self._h_last])
-        H = ca.DM(self.h_sparsity, hnz)
+        H = np.concatenate([Br.transpose(0, 2, 1).ravel(), Bt.T.ravel(), self._h_last])
         return grad, A, G, f, H
 
     def _evaluate(self, z, xi, ze, stage_p):
@@ -420,26 +444,30 @@ class RealTimeIteration:
         m = n - 1
         pg, pk, pst, pn, hs = stage_p["stage"]
         vr, vt = self._stage_vars(z)
-        Jr, Fr, pr = (np.asarray(a) for a in self._ev[0](
-            vr, xi[:, :m], ze[:, :m], pg[:, :m], pk[:, :m], pst[:, :m], pn[:, :m], hs[:, :m]))
-        Jt, Ft, pt = (np.asarray(a) for a in self._ev[1](
-            vt, xi[:, m], ze[:, m], pg[:, m], pk[:, m], pst[:, m], pn[:, m], hs[0, m]))
-        F = np.column_stack([Fr, Ft])
-        G = self._assemble_g(z, F, [pr[:, k] for k in range(m)] + [pt.ravel()])
+        Jr, Fr, pr = self._ev[0](vr, xi[:, :m], ze[:, :m], pg[:, :m], pk[:, :m], pst[:, :m],
+                                 pn[:, :m], hs[:, :m])
+        Jt, Ft, pt = self._ev[1](vt, xi[:, m], ze[:, m], pg[:, m], pk[:, m], pst[:, m],
+                                 pn[:, m], hs[0, m])
+        F = np.column_stack([Fr.reshape(NXQ, m, order="F"), Ft])
+        G = self._assemble_g(z, F, pr.reshape(self.ng[0], m, order="F"), pt)
         return float(np.sum(Jr) + np.sum(Jt)), G
 
-    def _newton(self, z, xi, ze, stage_p):
-        """Converged SDIRK2 stage and end states at ``z`` and the inverse Newton matrices."""
+    def _newton(self, z, xi, ze, stage_p, inverses: bool = True, tol: float = NEWTON_TOL):
+        """Converged SDIRK2 stage and end states at ``z`` and the inverse Newton matrices
+        (``None`` without ``inverses``)."""
         t0 = time.perf_counter()
         lay = self.problem.layout
         n = lay.n
-        xs = (z[self._x_idx] * np.tile(self.scale_X[:NX], n)).reshape(n, NX).T
-        us = (z[self._u_idx] * np.tile(prob_scale(self.problem, "u"), n)).reshape(n, NU).T
-        xi, ze, m1, m2, res = self.stage_newton.solve(xs, us, xi, ze, *stage_p)
+        xs = (z[self._x_idx] * self._x_scale_n).reshape(n, NX).T
+        us = (z[self._u_idx] * self._u_scale_n).reshape(n, NU).T
+        xi, ze, m1, m2, res = self.stage_newton.solve(xs, us, xi, ze, *stage_p, tol=tol)
         self.last_newton_residuals = res
         res = float(np.max(res)) if np.all(np.isfinite(res)) else np.inf
-        m1 = np.asarray(m1).reshape(NX, n, NX).transpose(1, 0, 2)
-        m2 = np.asarray(m2).reshape(NX, n, NX).transpose(1, 0, 2)
+        if not inverses:
+            self.profile.newton_s += time.perf_counter() - t0
+            return xi, ze, None, None, res
+        m1 = m1.reshape(NX, n, NX).transpose(1, 0, 2)
+        m2 = m2.reshape(NX, n, NX).transpose(1, 0, 2)
         with np.errstate(all="ignore"):
             try:
                 mi1 = np.linalg.inv(m1).transpose(1, 0, 2).reshape(NX, n * NX)
@@ -481,10 +509,11 @@ class RealTimeIteration:
         with np.errstate(invalid="ignore"):
             return float(np.sum(np.maximum(self.lbg - G, 0.0) + np.maximum(G - self.ubg, 0.0)))
 
-    def _merit_point(self, z, xi, ze, stage_p, evaluate: bool = True):
+    def _merit_point(self, z, xi, ze, stage_p, evaluate: bool = True,
+                     inverses: bool = True, tol: float = NEWTON_TOL):
         """Converged stage states at ``z`` and, with ``evaluate``, the cost and ``G`` there
         (``None`` where the SDIRK2 equations cannot be solved or a value is not finite)."""
-        xi, ze, mi1, mi2, res = self._newton(z, xi, ze, stage_p["newton"])
+        xi, ze, mi1, mi2, res = self._newton(z, xi, ze, stage_p["newton"], inverses, tol)
         t0 = time.perf_counter()
         if not res < NEWTON_ACCEPT:
             return None
@@ -497,17 +526,26 @@ class RealTimeIteration:
         return xi, ze, mi1, mi2, f, G
 
     def _qp(self, H, grad, A, lba, uba, lbx, ubx, fast: bool = False):
-        """HPIPM on the QP (``fast``: the RTI's looser solver); a failure is retried with a
-        larger Levenberg term. Returns ``(dz, lam_a, iterations)`` or ``None``."""
+        """HPIPM on the QP (``fast``: the RTI's looser solver; ``H``, ``A``: nonzeros); a
+        failure is retried with a larger Levenberg term. Returns ``(dz, lam_a, iterations)``
+        or ``None``."""
         t0 = time.perf_counter()
         out = None
-        qp = self.qp_rti if fast else self.qp
+        buf = self._qp_buf[fast]
+        ix, ox = self._qp_in, self._qp_out
+        for name, value in (("g", grad), ("a", A), ("lba", lba), ("uba", uba), ("lbx", lbx),
+                            ("ubx", ubx)):
+            buf.set(ix[name], value)
         for eps in (0.0, *HESSIAN_EPS_RETRY):
-            h = H if eps == 0.0 else H + eps * self._eye
-            sol = qp(h=h, g=grad, a=A, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
-            stats = qp.stats()
+            h = H
+            if eps != 0.0:
+                h = H.copy()
+                h[self._h_diag] += eps
+            buf.set(ix["h"], h)
+            res = buf.evaluate()
+            stats = buf.stats()
             self.profile.qp_calls += 1
-            dz = np.asarray(sol["x"]).ravel()
+            dz = res[ox["x"]].copy()
             it = int(stats.get("iter_count", 0) or 0)
             self.profile.qp_iterations.append(it)
             ok = bool(stats.get("success", False)) and np.all(np.isfinite(dz))
@@ -518,15 +556,14 @@ class RealTimeIteration:
                 if ok:
                     self.qp_accepted_unconverged += 1
             if ok:
-                out = dz, np.asarray(sol["lam_a"]).ravel(), it
+                out = dz, res[ox["lam_a"]].copy(), it
                 break
             self.profile.qp_retries += 1
         self.profile.qp_s += time.perf_counter() - t0
         return out
 
-    @staticmethod
-    def _qp_violation(A, dz, lba, uba, lbx, ubx) -> float:
-        ad = np.asarray(ca.mtimes(A, ca.DM(dz))).ravel()
+    def _qp_violation(self, A, dz, lba, uba, lbx, ubx) -> float:
+        ad = np.bincount(self._a_rows, weights=A * dz[self._a_cols], minlength=self.n_g)
         with np.errstate(invalid="ignore"):
             return float(max(np.max(np.maximum(lba - ad, 0) + np.maximum(ad - uba, 0)),
                              np.max(np.maximum(lbx - dz, 0) + np.maximum(dz - ubx, 0))))
@@ -549,28 +586,29 @@ class RealTimeIteration:
         prof.total_s += elapsed
         return w, f, None, None, status, iterations, elapsed
 
-    def _start(self, w, P):
+    def _start(self, w, P, inverses: bool = True, tol: float = NEWTON_TOL):
         """The reduced variables of ``w`` with ``X_0`` on the parameters' initial state, the
         converged stage states and the variable bounds: ``(z, xi, ze, mi1, mi2, stage_p,
         lbd, ubd)``, or a failure status when the SDIRK2 equations cannot be solved."""
-        prob, lay = self.problem, self.problem.layout
-        n = lay.n
+        prob = self.problem
+        n = prob.layout.n
         scale = prob.scale
         z = w[self.idx_w]
         lbd, ubd, x0_scaled = self._bounds_with_x0(P)
         z[:NXQ] = x0_scaled
-        xi = np.column_stack([w[lay.xi(k)] * scale[lay.xi(k)] for k in range(n)])
-        ze = np.column_stack([w[lay.zeta(k)] * scale[lay.zeta(k)] for k in range(n)])
+        xi, ze = w[self._xi_w] * scale[self._xi_w], w[self._ze_w] * scale[self._ze_w]
         if not (np.all(np.isfinite(z)) and np.all(np.isfinite(xi)) and np.all(np.isfinite(ze))):
             return "NaN_Detected"
         stage_p = self._stage_params(P)
-        point = self._merit_point(z, xi, ze, stage_p, evaluate=False)
+        point = self._merit_point(z, xi, ze, stage_p, evaluate=False, inverses=inverses,
+                                  tol=tol)
         if point is None:
             # the SDIRK2 equations of some stage have no solution near the warm start (a
             # shifted plan's tail can be far off): roll the horizon out from the first such
             # stage with the rates held at zero, then try again
             z, xi, ze = self._rollout(z, xi, ze, stage_p)
-            point = self._merit_point(z, xi, ze, stage_p, evaluate=False)
+            point = self._merit_point(z, xi, ze, stage_p, evaluate=False,
+                                      inverses=inverses, tol=tol)
             self.profile.rollouts += 1
         if point is None:
             return "NaN_Detected"
@@ -603,14 +641,12 @@ class RealTimeIteration:
         lay, scale = self.problem.layout, self.problem.scale
         w = w.copy()
         w[self.idx_w] = z
-        for k in range(lay.n):
-            w[lay.xi(k)] = xi[:, k] / scale[lay.xi(k)]
-            w[lay.zeta(k)] = ze[:, k] / scale[lay.zeta(k)]
+        w[self._xi_w] = xi / scale[self._xi_w]
+        w[self._ze_w] = ze / scale[self._ze_w]
         first = lay.u_prev(0).start + N_PREV
         w[first:lay.u_prev(0).stop] = P[NX + N_PREV:NX + NU] / scale[first:lay.u_prev(0).stop]
-        for k in range(1, lay.n + 1):
-            w[lay.u_prev(k).start + N_PREV:lay.u_prev(k).stop] = \
-                w[lay.u(k - 1).start + N_PREV:lay.u(k - 1).stop]
+        dst, src = self._brake_prev
+        w[dst] = w[src]
         return w
 
     # -- the real-time iteration's two phases (Diehl et al.'s preparation and feedback) ---------
@@ -632,8 +668,7 @@ class RealTimeIteration:
         if lin is not None:
             grad, A, G, _, H = lin
             self._prepared = {"w": np.array(w0, dtype=float), "z": z, "xi": xi, "ze": ze,
-                              "grad": np.asarray(grad).ravel(), "A": A,
-                              "G": np.asarray(G).ravel(), "H": H}
+                              "grad": grad, "A": A, "G": G, "H": H}
         elapsed = time.perf_counter() - t0
         self.profile.prepare_s += elapsed
         return elapsed
@@ -673,10 +708,11 @@ class RealTimeIteration:
         return w, np.nan, None, None, "Solve_Succeeded", 1, elapsed
 
     def objective_at(self, w, P) -> float:
-        """The NLP's objective at ``w`` (scaled) with its stage states re-solved (its time
+        """The NLP's objective at ``w`` (scaled) with its stage states re-solved to the
+        accepted residual (1e-8 of the state scale: the objective to ~1e-8 relative; its time
         counts as preparation: the split RTI calls it after the feedback)."""
         t0 = time.perf_counter()
-        start = self._start(np.array(w, dtype=float), P)
+        start = self._start(np.array(w, dtype=float), P, inverses=False, tol=NEWTON_ACCEPT)
         f = float("nan")
         if not isinstance(start, str):
             z, xi, ze, _, _, stage_p, _, _ = start
@@ -755,6 +791,12 @@ class RealTimeIteration:
         if not np.all(np.isfinite(w)):
             status = "NaN_Detected"
         return w, float(f), status, iterations
+
+
+def _blocks(flat: np.ndarray, rows: int, m: int, cols: int) -> np.ndarray:
+    """(m, rows, cols) blocks of the column-major nonzeros of a mapped output [B_0 … B_m−1]
+    (rows × m·cols)."""
+    return flat.reshape(rows, m * cols, order="F").reshape(rows, m, cols).transpose(1, 0, 2)
 
 
 def _clip(blocks: np.ndarray) -> np.ndarray:

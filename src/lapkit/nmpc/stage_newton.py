@@ -14,6 +14,7 @@ import casadi as ca
 import numpy as np
 
 from lapkit.model import NU, NX
+from lapkit.nmpc.buffered import BufferedFunction
 from lapkit.nmpc.problem import NmpcProblem
 from lapkit.ocp.transcription import GAMMA, sdirk2_residuals
 
@@ -68,6 +69,7 @@ class StageNewton:
 
             newton_map = compiled_function(newton_map, "lapkit_rti_newton", flags=CFLAGS)
         self.newton_map = newton_map
+        self._newton_buf = BufferedFunction(newton_map)
         self.last_residuals: np.ndarray | None = None
         lay = problem.layout
         #: (NX or NU, n) positions in w of every stage's x_k, u_k, ξ_k, ζ_k
@@ -96,19 +98,28 @@ class StageNewton:
         """Stage and end states of every stage (columns) from the guesses ``xi, ze``, to a
         scaled residual below ``tol``; stages not converged after two calls restart from
         ``x_k`` (an implicit step's natural guess). Returns ``(ξ, ζ, M₁, M₂, residuals)``:
-        the Newton matrices stacked ``(NX, n·NX)`` (as CasADi DM: ``np.asarray`` them) and
-        the scaled residual of every stage (``last_residuals`` too)."""
-        res = np.full(xs.shape[1], np.inf)
+        the Newton matrices stacked ``(NX, n·NX)`` and the scaled residual of every stage
+        (``last_residuals`` too)."""
+        n = xs.shape[1]
+        res = np.full(n, np.inf)
+        buf = self._newton_buf
+        for i, a in enumerate((xs, us, None, None, ps, pe, hs)):
+            if a is not None:
+                buf.set(i, a)
         for attempt in range(NEWTON_MAX_CALLS):
             if attempt == 2:
                 bad = ~(res < tol)
                 xi, ze = xi.copy(), ze.copy()
                 xi[:, bad], ze[:, bad] = xs[:, bad], xs[:, bad]
-            xi, ze, m1, m2, res = self.newton_map(xs, us, xi, ze, ps, pe, hs)
-            xi, ze = np.asarray(xi), np.asarray(ze)
-            res = np.asarray(res).ravel()
+            buf.set(2, xi)
+            buf.set(3, ze)
+            out = buf.evaluate()
+            xi, ze = out[0].reshape(NX, n, order="F"), out[1].reshape(NX, n, order="F")
+            res = out[4].copy()
             if np.all(res < tol):
                 break
+        m1, m2 = out[2].reshape(NX, n * NX, order="F"), out[3].reshape(NX, n * NX, order="F")
+        xi, ze, m1, m2 = xi.copy(), ze.copy(), m1.copy(), m2.copy()
         self.last_residuals = res
         return xi, ze, m1, m2, res
 
