@@ -75,19 +75,22 @@ def test_invalid_rows_carry_their_reason(sample_session_path):
 
 
 def test_ukf_inputs_weight_the_rear_wheels_by_load(sample_session_path, lc500):
+    from lapkit.road import RoadSampler
+    from lapkit.track import load_track
+
     session = Session.load(sample_session_path)
     sig = signals_from_session(session)
     i = int(np.argmax(np.abs(sig.yaw_rate_radps * sig.speed_mps)))  # hardest cornering
-    t = sig.t_s[i]
-    road = {"curvature_1pm": 0.01, "grade_rad": 0.0, "bank_rad": 0.0, "dgrade_1pm": 0.0,
-            "ay_ff_mps2": 5.0}
-    w = sig.ukf_inputs(t, road, lc500, dfz_n=0.0)
+    feed = sig.ukf_feed(sig.t_s[[i]], RoadSampler(load_track("thunderhill_west")))
+    w = feed.inputs(0, lc500, dfz_n=0.0)
     rl, rr = sig.omega_rl_radps[i], sig.omega_rr_radps[i]
     assert min(rl, rr) - 1e-9 <= w[0] <= max(rl, rr) + 1e-9
     # the outer wheel carries more load: the weight leans to it (left turn → right wheel)
     outer = rr if sig.yaw_rate_radps[i] > 0 else rl
-    assert abs(w[0] - outer) < abs(w[0] - 0.5 * (rl + rr)) + 1e-9
+    assert abs(w[0] - outer) < abs(w[0] - 0.5 * (rl + rr))
     assert w[4] == sig.feedback["drive_torque_nm"][i]
+    np.testing.assert_allclose(feed.measurement(0), [sig.yaw_rate_radps[i], sig.speed_mps[i],
+                                                     sig.sideslip_rad[i]])
 
 
 def test_rear_wheel_speed_is_elementwise(lc500):

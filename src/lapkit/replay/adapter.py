@@ -58,9 +58,8 @@ class LoggedSignals:
     has_can: bool
     reason: np.ndarray  #: "" where a solve may start, else one of INVALID_REASONS
 
-    @property
-    def valid(self) -> np.ndarray:
-        return self.reason == ""
+    def __post_init__(self) -> None:
+        self.valid = self.reason == ""  #: rows from which a solve may start
 
     def __len__(self) -> int:
         return self.t_s.size
@@ -78,32 +77,56 @@ class LoggedSignals:
             x[IX[name]] = getattr(self, name)[i]
         return x
 
-    def measurement(self, t_s: float) -> np.ndarray:
-        """``(r, V, β)`` at ``t_s``, linearly interpolated."""
-        return np.array([np.interp(t_s, self.t_s, getattr(self, n)) for n in
-                         ("yaw_rate_radps", "speed_mps", "sideslip_rad")])
+    def ukf_feed(self, times_s: np.ndarray, road) -> UkfFeed:
+        """The UKF's signals at ``times_s`` (its instants), interpolated between the rows,
+        with the road (a :class:`lapkit.road.RoadSampler`) at the car's ``s`` then: all but
+        the load-weighted rear wheel speed, which needs the UKF's ``dF_z`` of the moment."""
+        t = np.asarray(times_s, dtype=float)
 
-    def ukf_inputs(self, t_s: float, road: dict[str, float], vehicle, *, dfz_n: float,
-                   roll_front_share: float | None = None) -> np.ndarray:
-        """The UKF's inputs (:data:`UKF_INPUT_NAMES`) at ``t_s`` from the logged feedback and
-        the road at the car's ``s``; the rear wheel speed load-weighted with ``dfz_n``."""
         def at(values):
-            return float(np.interp(t_s, self.t_s, values))
+            return np.interp(t, self.t_s, values)
 
-        r, v = at(self.yaw_rate_radps), at(self.speed_mps)
-        omega = rear_wheel_speed(at(self.omega_rl_radps), at(self.omega_rr_radps), vehicle,
-                                 yaw_rate_radps=r, speed_mps=v, dfz_n=dfz_n,
-                                 curvature_1pm=road["curvature_1pm"],
-                                 grade_rad=road["grade_rad"], bank_rad=road["bank_rad"],
-                                 dgrade_1pm=road["dgrade_1pm"],
-                                 roll_front_share=roll_front_share)
-        values = {"rear_wheel_speed_radps": omega, "e_m": at(self.e_m),
-                  "dphi_rad": at(self.dphi_rad), "steer_rad": at(self.feedback["steer_rad"]),
-                  "drive_torque_nm": at(self.feedback["drive_torque_nm"]),
-                  "brake_torque_front_nm": at(self.feedback["brake_torque_front_nm"]),
-                  "brake_torque_rear_nm": at(self.feedback["brake_torque_rear_nm"]),
-                  **{k: float(road[k]) for k in ("curvature_1pm", "grade_rad", "bank_rad",
-                                                  "dgrade_1pm", "ay_ff_mps2")}}
+        rows = np.clip(np.searchsorted(self.t_s, t + 1e-9, side="right") - 1, 0, len(self) - 1)
+        valid = self.valid
+        ok = valid[rows] & valid[np.minimum(rows + 1, len(self) - 1)]
+        s = at(np.where(np.isfinite(self.s_m), self.s_m, 0.0))
+        columns = {"yaw_rate_radps": at(self.yaw_rate_radps), "speed_mps": at(self.speed_mps),
+                   "sideslip_rad": at(self.sideslip_rad), "e_m": at(self.e_m),
+                   "dphi_rad": at(self.dphi_rad), "omega_rl_radps": at(self.omega_rl_radps),
+                   "omega_rr_radps": at(self.omega_rr_radps),
+                   **{k: at(self.feedback[k]) for k in ("steer_rad", "drive_torque_nm",
+                                                        "brake_torque_front_nm",
+                                                        "brake_torque_rear_nm")},
+                   **road.road(s)}
+        return UkfFeed(t, ok, columns)
+
+
+@dataclass
+class UkfFeed:
+    """The UKF's signals at its instants (:meth:`LoggedSignals.ukf_feed`)."""
+
+    t_s: np.ndarray
+    valid: np.ndarray  #: both rows around the instant are valid
+    columns: dict[str, np.ndarray]
+
+    def measurement(self, k: int) -> np.ndarray:
+        """``(r, V, β)`` at instant ``k``."""
+        c = self.columns
+        return np.array([c["yaw_rate_radps"][k], c["speed_mps"][k], c["sideslip_rad"][k]])
+
+    def inputs(self, k: int, vehicle, *, dfz_n: float,
+               roll_front_share: float | None = None) -> np.ndarray:
+        """The UKF's inputs (:data:`UKF_INPUT_NAMES`) at instant ``k``: the logged feedback,
+        the road at the car's ``s`` and the rear wheel speed load-weighted with ``dfz_n``."""
+        c = self.columns
+        values = {name: float(c[name][k]) for name in UKF_INPUT_NAMES
+                  if name != "rear_wheel_speed_radps"}
+        values["rear_wheel_speed_radps"] = rear_wheel_speed(
+            float(c["omega_rl_radps"][k]), float(c["omega_rr_radps"][k]), vehicle,
+            yaw_rate_radps=float(c["yaw_rate_radps"][k]), speed_mps=float(c["speed_mps"][k]),
+            dfz_n=dfz_n, curvature_1pm=values["curvature_1pm"], grade_rad=values["grade_rad"],
+            bank_rad=values["bank_rad"], dgrade_1pm=values["dgrade_1pm"],
+            roll_front_share=roll_front_share)
         w = np.array([values[name] for name in UKF_INPUT_NAMES])
         assert w.size == NW
         return w

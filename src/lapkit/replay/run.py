@@ -152,7 +152,7 @@ def replay_loop(signals: LoggedSignals, nmpc, vehicle, reference, road,
     stack = build_stack(nmpc, vehicle, reference, settings, with_ukf=with_ukf)
     t_end = float(signals.t_s[instants[-1]]) + nmpc.settings.lookahead_s
     source = LogSource(signals, vehicle, road, reference, instants=instants, t_end_s=t_end,
-                       rate_hz=settings.rate_hz)
+                       rate_hz=settings.rate_hz, ukf_rate_hz=settings.ukf_rate_hz)
     rates = LoopRates(dt_s=0.002, nmpc_hz=settings.rate_hz, ukf_hz=settings.ukf_rate_hz,
                       lowlevel_hz=100.0)
     t_first = float(signals.t_s[instants[0]])

@@ -7,6 +7,8 @@ recorded, not applied — the log, not the plan, moves the car.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from lapkit.replay.adapter import LoggedSignals
@@ -18,11 +20,15 @@ class LogSource:
     drives = False
 
     def __init__(self, signals: LoggedSignals, vehicle, road, reference, *,
-                 instants: np.ndarray, t_end_s: float, rate_hz: float) -> None:
+                 instants: np.ndarray, t_end_s: float, rate_hz: float,
+                 ukf_rate_hz: float = 62.5) -> None:
         self.sig, self.vehicle, self.road, self.reference = signals, vehicle, road, reference
         self.t_end_s = t_end_s
         self.rate_hz = rate_hz
         self._wanted = {round(signals.t_s[i] * rate_hz) for i in instants}
+        self.ukf_rate_hz = ukf_rate_hz
+        self.feed = signals.ukf_feed(np.arange(0, math.floor(t_end_s * ukf_rate_hz) + 1)
+                                     / ukf_rate_hz, road)
         self._s_now = np.fmax.accumulate(np.nan_to_num(signals.s_m, nan=-np.inf))
 
     def _row(self, t_s: float) -> int:
@@ -50,14 +56,11 @@ class LogSource:
         return self.sig.measured_state(i), str(self.sig.reason[i])
 
     def ukf_signals(self, t_s: float, dfz_n: float):
-        i = self._row(t_s)
-        valid = self.sig.valid
-        if not (valid[i] and valid[min(i + 1, len(self.sig) - 1)]):
+        k = round(t_s * self.ukf_rate_hz)
+        feed = self.feed
+        if k >= feed.t_s.size or not feed.valid[k]:
             return None
-        s = float(np.interp(t_s, self.sig.t_s, self.sig.s_m))
-        road = {k: float(v[0]) for k, v in self.road.road(s).items()}
-        return (self.sig.ukf_inputs(t_s, road, self.vehicle, dfz_n=dfz_n),
-                self.sig.measurement(t_s))
+        return feed.inputs(k, self.vehicle, dfz_n=dfz_n), feed.measurement(k)
 
     def low_level_inputs(self, t_s: float):
         i = self._row(t_s)
