@@ -11,6 +11,7 @@ import sys
 import typer
 
 from lapkit import __version__
+from lapkit.cli import _threads  # noqa: F401  (before anything imports numpy)
 from lapkit.cli.ingest_cmd import info, ingest
 from lapkit.cli.reference_cmd import reference
 from lapkit.cli.replay_cmd import replay
