@@ -32,8 +32,7 @@ def test_batch_decoder_matches_cantools(name):
 
 
 def test_toyota_wheel_speeds_and_steer_angle_decode_to_encoded_values():
-    db = cantools.database.load_file("/work/shared/data/dbc/toyota_nodsu_pt_generated.dbc",
-                                     strict=False)
+    db = cantools.database.load_file(str(shipped_dbc_path("toyota_nodsu_pt")), strict=False)
     ws = db.get_message_by_name("WHEEL_SPEEDS")
     sa = db.get_message_by_name("STEER_ANGLE_SENSOR")
     speeds = {"WHEEL_SPEED_FL": 101.23, "WHEEL_SPEED_FR": 99.87, "WHEEL_SPEED_RL": 0.0,
