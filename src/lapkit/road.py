@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lapkit.model import IP, NP
+from lapkit.model import INPUT_NAMES, IP, NP, STATE_NAMES
 
 
 class RoadSampler:
@@ -123,6 +123,14 @@ class RoadSampler:
         if "t_s" in columns:
             out[:, columns.index("t_s")] += laps * self._ref_lap_s
         return out
+
+    def states_at(self, s) -> np.ndarray:
+        """The reference's model states (n, NX) at ``s``."""
+        return self.reference(s, *STATE_NAMES)
+
+    def inputs_at(self, s) -> np.ndarray:
+        """The reference's model inputs (n, NU) at ``s``."""
+        return self.reference(s, *INPUT_NAMES)
 
     # -- the model's parameter vector -----------------------------------------------------------
     def model_parameters(self, s, *, mu_front, mu_rear, tau_bb_on: float = 1.0,

@@ -87,14 +87,15 @@ class ControlStack:
     """The controller side: the NMPC, the UKF, the plans in force and the low level, and what
     they did (one row per NMPC instant, one per UKF step)."""
 
-    def __init__(self, nmpc, low_level, reference, *, ukf=None, adaptive: bool = True,
+    def __init__(self, nmpc, low_level, road, *, ukf=None, adaptive: bool = True,
                  mu_init: tuple[float, float], ukf_dt_s: float) -> None:
         self.nmpc, self.low, self.ukf = nmpc, low_level, ukf
         self.adaptive = adaptive and ukf is not None
         self.mu_ctl = [float(mu_init[0]), float(mu_init[1])]
         self.mu_init = tuple(self.mu_ctl)
         self.ukf_dt_s = ukf_dt_s
-        self.plans = PlansInForce(reference)  # the plans that have taken effect
+        #: the plans that have taken effect (the reference from ``road``, a RoadSampler)
+        self.plans = PlansInForce(road)
         self.pending: list[tuple[float, int, object]] = []
         self.awaiting: int | None = None  #: solve whose plan took effect, command not yet
         self.budget_s = nmpc.settings.lookahead_s

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections import deque
 from dataclasses import dataclass
 
 import casadi as ca
@@ -37,6 +36,7 @@ from lapkit.nmpc.lookahead import (
 from lapkit.nmpc.problem import NmpcProblem, fill_parameters, node_positions
 from lapkit.nmpc.settings import PRESETS, NmpcSettings, SolverConfig
 from lapkit.nmpc.stage_newton import StageNewton
+from lapkit.plans import PlansInForce
 from lapkit.road import RoadSampler
 
 SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
@@ -62,16 +62,6 @@ class PlanResult:
     #: split RTI: the preparation phase run after this call for the next one (seconds);
     #: ``solve_time_s`` is then the feedback phase alone
     preparation_time_s: float = 0.0
-
-
-def _interp_rows(grid: np.ndarray, table: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Rows of ``table`` (one per ``grid`` point) linearly interpolated at ``s`` (inside the
-    grid; outside it the end rows): np.interp of every column with one index search."""
-    i = np.clip(np.searchsorted(grid, s, side="right") - 1, 0, len(grid) - 2)
-    g0 = grid[i]
-    f = np.clip((s - g0) / (grid[i + 1] - g0), 0.0, 1.0)[:, None]
-    lo = table[i]
-    return lo + f * (table[i + 1] - lo)
 
 
 class _InteriorPointBackend:
@@ -186,7 +176,8 @@ class Nmpc:
         self.plan_x: np.ndarray | None = None
         self.plan_u: np.ndarray | None = None
         #: the plans in force, newest first (the previous one covers the lookahead gap)
-        self._plans: deque[tuple[np.ndarray, np.ndarray, np.ndarray]] = deque(maxlen=3)
+        self.plans_in_force = PlansInForce(self.road)
+        self._plans = self.plans_in_force.plans
         self._w: np.ndarray | None = None
         self._lam: tuple[np.ndarray, np.ndarray] | None = None
         self.failures = 0
@@ -196,47 +187,14 @@ class Nmpc:
         self._prepared_s0: float | None = None  #: split RTI: s0 the backend is prepared for
         self._prepared_p: np.ndarray | None = None  #: and the parameters it is prepared with
 
-    # -- the plan as a function of s -----------------------------------------------------------
-    # A new plan starts at the lookahead point, ~50 ms ahead of the car; until the car gets
-    # there the previous plan is the one in force (paper III-B-1). So the plans are kept
-    # newest first and each s is served by the newest plan that covers it, else the reference.
-    def _covering(self, s: np.ndarray, plans=None) -> list[tuple[np.ndarray, np.ndarray,
-                                                                   np.ndarray, np.ndarray]]:
-        free = np.ones(len(s), dtype=bool)
-        parts = []
-        for plan_s, plan_x, plan_u in (self._plans if plans is None else plans):
-            mask = free & (s >= plan_s[0]) & (s <= plan_s[-1])
-            if np.any(mask):
-                parts.append((mask, plan_s, plan_x, plan_u))
-                free &= ~mask
-        parts.append((free, None, None, None))
-        return parts
-
+    # -- the plan as a function of s (lapkit.plans) -------------------------------------------
     def _plan_states(self, s: np.ndarray, plans=None) -> np.ndarray:
-        s = np.asarray(s, dtype=float)
-        out = np.empty((len(s), NX))
-        for mask, plan_s, plan_x, _ in self._covering(s, plans):
-            if not np.any(mask):
-                continue
-            if plan_s is None:
-                out[mask] = self.road.reference(s[mask], *STATE_NAMES)
-            else:
-                out[mask] = _interp_rows(plan_s, plan_x, s[mask])
-        return out
+        """States of the plans in force at ``s`` (``plans=()``: the reference's)."""
+        return self.plans_in_force.states_at(s, use_plans=plans is None)
 
     def _plan_inputs(self, s: np.ndarray, plans=None) -> np.ndarray:
-        s = np.asarray(s, dtype=float)
-        out = np.empty((len(s), NU))
-        for mask, plan_s, _, plan_u in self._covering(s, plans):
-            if not np.any(mask):
-                continue
-            if plan_s is None:
-                out[mask] = self.road.reference(s[mask], *INPUT_NAMES)
-            else:
-                idx = np.clip(np.searchsorted(plan_s, s[mask], side="right") - 1, 0,
-                              len(plan_u) - 1)
-                out[mask] = plan_u[idx]
-        return out
+        """Inputs of the plans in force at ``s`` (``plans=()``: the reference's)."""
+        return self.plans_in_force.inputs_at(s, use_plans=plans is None)
 
     def command(self, s_m: float) -> dict[str, float]:
         """Actuator targets at the current ``s`` from the latest plan (or the reference)."""

@@ -119,7 +119,7 @@ def replay_instants(signals: LoggedSignals, window: np.ndarray, rate_hz: float) 
 
 
 # -- the loop -------------------------------------------------------------------------------------
-def build_stack(nmpc, vehicle, reference, settings: ReplaySettings, *, with_ukf: bool):
+def build_stack(nmpc, vehicle, road, settings: ReplaySettings, *, with_ukf: bool):
     """The controller side of a replay: the NMPC, the UKF (the simulator's tuning unless
     given; it also runs under ``--no-ukf``, for the record, but then does not feed the NMPC)
     and the simulator's low level."""
@@ -136,7 +136,7 @@ def build_stack(nmpc, vehicle, reference, settings: ReplaySettings, *, with_ukf:
         ukf = FrictionUKF(vehicle, UkfSettings(process_noise_psd=tuple(psd)))
     low = LowLevel(vehicle, PlantSettings(),
                    SimSettings(lead_actuator_lags=settings.lead_actuator_lags))
-    return ControlStack(nmpc, low, reference, ukf=ukf, adaptive=settings.ukf, mu_init=mu0,
+    return ControlStack(nmpc, low, road, ukf=ukf, adaptive=settings.ukf, mu_init=mu0,
                         ukf_dt_s=1.0 / settings.ukf_rate_hz)
 
 
@@ -149,7 +149,7 @@ def replay_loop(signals: LoggedSignals, nmpc, vehicle, reference, road,
     from lapkit.replay.source import LogSource
     from lapkit.stepping import LoopRates, run_loop
 
-    stack = build_stack(nmpc, vehicle, reference, settings, with_ukf=with_ukf)
+    stack = build_stack(nmpc, vehicle, road, settings, with_ukf=with_ukf)
     t_end = float(signals.t_s[instants[-1]]) + nmpc.settings.lookahead_s
     source = LogSource(signals, vehicle, road, reference, instants=instants, t_end_s=t_end,
                        rate_hz=settings.rate_hz, ukf_rate_hz=settings.ukf_rate_hz)

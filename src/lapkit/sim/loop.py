@@ -354,7 +354,7 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
            vehicle.tyres.mu_rear if st.mu_init is None else st.mu_init)
     rates = LoopRates(dt_s=st.plant_dt_s, nmpc_hz=st.nmpc_rate_hz, ukf_hz=st.ukf_rate_hz,
                       lowlevel_hz=st.lowlevel_rate_hz)
-    stack = ControlStack(ctl, LowLevel(vehicle, ps, st), reference,
+    stack = ControlStack(ctl, LowLevel(vehicle, ps, st), source.road,
                          ukf=FrictionUKF(vehicle, UkfSettings(**ukf_kw)),
                          adaptive=st.controller == "adaptive", mu_init=mu0,
                          ukf_dt_s=rates.every(st.ukf_rate_hz) * st.plant_dt_s)
