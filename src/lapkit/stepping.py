@@ -108,6 +108,10 @@ class ControlStack:
         self.ukf_rows: dict[str, list] = {k: [] for k in ("t_s", "valid", "mu_front_est",
                                                          "mu_rear_est", "dfz_n")}
         self.ukf_variances: list[np.ndarray] = []
+        #: per row: the lookahead state and s the NMPC solved from, and its PlanResult (None
+        #: when skipped)
+        self.lookahead_states: list[tuple[np.ndarray, float] | None] = []
+        self.results: list = []
         self._ukf_prev: np.ndarray | None = None
         self._ukf_started = False
 
@@ -117,8 +121,12 @@ class ControlStack:
         the lookahead."""
         mu_f, mu_r = self.mu_ctl
         w0, c0 = time.perf_counter(), time.process_time()
-        res = self.nmpc.plan(x_measured, s_m, mu_f, mu_r)
+        # Nmpc.plan, in its two steps so that the lookahead state is kept
+        x0, s0 = self.nmpc.lookahead(x_measured, s_m, mu_f, mu_r)
+        res = self.nmpc.solve_from(x0, s0, mu_f, mu_r)
         wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        self.lookahead_states.append((x0, s0))
+        self.results.append(res)
         if res.solve_time_s > self.budget_s:
             self.overruns += 1
         index = len(self.solves)
@@ -143,6 +151,8 @@ class ControlStack:
             "plan_wall_s": nan, "plan_cpu_s": nan, "preparation_s": nan, "objective": nan,
             "s0_m": nan, "mu_front_used": self.mu_ctl[0], "mu_rear_used": self.mu_ctl[1]})
         self.plan_arrays.append(None)
+        self.lookahead_states.append(None)
+        self.results.append(None)
 
     def activate(self, t_s: float) -> None:
         """Plans whose lookahead has elapsed take effect."""
@@ -207,10 +217,10 @@ def run_loop(source: Source, stack: ControlStack, rates: LoopRates, *, max_ticks
              progress: Callable[[float], None] | None = None,
              progress_every_s: float = 0.5) -> int:
     """Run until the source is done (or ``max_ticks``); returns the ticks run."""
-    n_nmpc, n_ukf, n_low = (rates.every(r) for r in (rates.nmpc_hz, rates.ukf_hz,
-                                                     rates.lowlevel_hz))
-    n_progress = max(1, round(progress_every_s / rates.dt_s))
     has_ukf = stack.ukf is not None
+    n_nmpc, n_low = rates.every(rates.nmpc_hz), rates.every(rates.lowlevel_hz)
+    n_ukf = rates.every(rates.ukf_hz) if has_ukf else 0
+    n_progress = max(1, round(progress_every_s / rates.dt_s))
     start = source.ukf_start() if has_ukf else None
     tick = 0
     while tick <= max_ticks:

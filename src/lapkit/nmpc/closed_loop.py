@@ -1,10 +1,12 @@
 """The NMPC in closed loop with the model itself as the plant (benchmarks and tests).
 
-The plant integrates the 11-state model in time (L-stable SDIRK2, ``lapkit.model.integrate``)
-at ``dt``; the controller is called every ``1/rate_hz``; between calls the low-level layer
-applies the latest plan at the current ``s``: the actuator states follow the plan's
-positions and the rates its inputs. This is the plant-equals-model loop of the benchmark
-(the higher-fidelity plant is ``lapkit.sim``).
+The stepping loop of ``lapkit simulate`` and ``lapkit replay`` (:mod:`lapkit.stepping`) with
+the 11-state model as its source (:class:`ModelSource`): integrated in time (L-stable SDIRK2,
+``lapkit.model.integrate``) at ``dt``, measured exactly, no UKF (the friction is given). The
+controller is called every ``1/rate_hz`` and its plan takes effect after the lookahead, as in
+the simulator; the low level applies the plans in force at the current ``s`` exactly: the
+actuator states follow the plan's positions and the rates its inputs (the higher-fidelity
+plant, with actuator lags and an engine, is ``lapkit.sim``).
 """
 
 from __future__ import annotations
@@ -18,10 +20,9 @@ import numpy as np
 from lapkit.model import IP, IX
 from lapkit.model.integrate import TimeStepper
 from lapkit.nmpc.controller import Nmpc, PlanResult
+from lapkit.stepping import COMMAND_NAMES, ControlStack, LoopRates, run_loop
 
 ACTUATORS = ("steer_rad", "drive_torque_nm", "brake_torque_front_nm", "brake_torque_rear_nm")
-RATES = ("steer_rate_radps", "drive_torque_rate_nmps", "brake_torque_rate_front_nmps",
-         "brake_torque_rate_rear_nmps")
 
 
 @dataclass
@@ -43,43 +44,89 @@ class LoopRecord:
                 "states": np.vstack(self.states)}
 
 
+class ExactLowLevel:
+    """The model's actuators as the plan has them: positions and rates at the current s."""
+
+    def command(self, x_target, u_target, omega_rear, t, gear=None) -> dict:
+        out = {name: float(x_target[IX[a]]) for name, a in zip(COMMAND_NAMES, ACTUATORS,
+                                                                strict=True)}
+        out["rates"] = np.asarray(u_target, dtype=float)
+        return out
+
+
+class ModelSource:
+    """The 11-state model as the stepping loop's plant, measured exactly."""
+
+    drives = True
+
+    def __init__(self, ctl: Nmpc, x_start, s_start: float, distance_m: float, *,
+                 mu_front: float, mu_rear: float, dt_s: float,
+                 record: LoopRecord, progress: Callable[[float], None] | None) -> None:
+        self.ctl, self.dt_s, self.record, self.progress = ctl, dt_s, record, progress
+        self.stepper = TimeStepper(ctl.problem.model)
+        self.x = np.array(x_start, dtype=float)
+        self.s, self.s_start, self.distance_m = float(s_start), float(s_start), distance_m
+        self.mu = (mu_front, mu_rear)
+        self.command: dict | None = None
+
+    def s_m(self, t_s: float | None = None) -> float:
+        return self.s
+
+    def ukf_start(self):
+        return None
+
+    def plan_wanted(self, t_s: float) -> bool:
+        return True
+
+    def nmpc_state(self, t_s: float, dfz_n: float):
+        self.record.measured_x.append(self.x.copy())
+        self.record.measured_s.append(self.s)
+        if self.progress is not None:
+            self.progress(self.s - self.s_start)
+        return self.x.copy(), ""
+
+    def ukf_signals(self, t_s: float, dfz_n: float):
+        return None
+
+    def low_level_inputs(self, t_s: float):
+        return 0.0, None
+
+    def apply(self, t_s: float, command: dict) -> None:
+        self.command = command
+
+    def advance(self, t_s: float, stack) -> bool:
+        if self.s - self.s_start >= self.distance_m:
+            return False
+        x, cmd, ctl = self.x, self.command, self.ctl
+        for name, actuator in zip(COMMAND_NAMES, ACTUATORS, strict=True):
+            x[IX[actuator]] = cmd[name]
+        p = ctl.road.model_parameters([self.s], mu_front=self.mu[0], mu_rear=self.mu[1],
+                                      tau_bb_on=float(ctl.settings.tau_bb),
+                                      load_transfer_on=float(ctl.settings.load_transfer))[0]
+        sdot = x[IX["speed_mps"]] * math.cos(x[IX["dphi_rad"]]) / (
+            1.0 - p[IP["curvature_1pm"]] * x[IX["e_m"]])
+        self.x = self.stepper.step(x, cmd["rates"], p, self.dt_s)
+        self.s += sdot * self.dt_s  # first order in s is enough at 10 ms
+        self.record.t_s.append(t_s + self.dt_s)
+        self.record.s_m.append(self.s)
+        self.record.states.append(self.x.copy())
+        return bool(np.all(np.isfinite(self.x)) and self.x[IX["speed_mps"]] >= 1.0)
+
+
 def run_closed_loop(ctl: Nmpc, x_start: np.ndarray, s_start: float, distance_m: float, *,
                     mu_front: float, mu_rear: float, rate_hz: float = 20.0,
                     dt_s: float = 0.01, progress: Callable[[float], None] | None = None
                     ) -> LoopRecord:
     """Drive ``distance_m`` from ``(x_start, s_start)``; returns the :class:`LoopRecord`."""
-    stepper = TimeStepper(ctl.problem.model)
     record = LoopRecord()
-    x = np.array(x_start, dtype=float)
-    s, t = float(s_start), 0.0
-    every = max(1, round(1.0 / (rate_hz * dt_s)))
-    step = 0
-    while s - s_start < distance_m:
-        if step % every == 0:
-            record.measured_x.append(x.copy())
-            record.measured_s.append(s)
-            x0, s0 = ctl.lookahead(x, s, mu_front, mu_rear)
-            record.solve_x0.append(x0)
-            record.solve_s0.append(s0)
-            record.results.append(ctl.solve_from(x0, s0, mu_front, mu_rear))
-            if progress is not None:
-                progress(s - s_start)
-        command = ctl.command(s)
-        for name in ACTUATORS:
-            x[IX[name]] = command[name]
-        u = np.array([command[name] for name in RATES])
-        p = ctl.road.model_parameters([s], mu_front=mu_front, mu_rear=mu_rear,
-                                      tau_bb_on=float(ctl.settings.tau_bb),
-                                      load_transfer_on=float(ctl.settings.load_transfer))[0]
-        sdot = x[IX["speed_mps"]] * math.cos(x[IX["dphi_rad"]]) / (
-            1.0 - p[IP["curvature_1pm"]] * x[IX["e_m"]])
-        x = stepper.step(x, u, p, dt_s)
-        s += sdot * dt_s  # first order in s is enough at 10 ms
-        t += dt_s
-        step += 1
-        record.t_s.append(t)
-        record.s_m.append(s)
-        record.states.append(x.copy())
-        if not np.all(np.isfinite(x)) or x[IX["speed_mps"]] < 1.0:
-            break
+    source = ModelSource(ctl, x_start, s_start, distance_m, mu_front=mu_front,
+                         mu_rear=mu_rear, dt_s=dt_s, record=record, progress=progress)
+    stack = ControlStack(ctl, ExactLowLevel(), ctl.road, mu_init=(mu_front, mu_rear),
+                         ukf_dt_s=dt_s)
+    rates = LoopRates(dt_s=dt_s, nmpc_hz=rate_hz, lowlevel_hz=1.0 / dt_s)
+    # a generous cap: 10 times the time at 5 m/s
+    run_loop(source, stack, rates, max_ticks=int(10 * distance_m / 5.0 / dt_s))
+    record.solve_x0 = [x0 for x0, _ in stack.lookahead_states]
+    record.solve_s0 = [s0 for _, s0 in stack.lookahead_states]
+    record.results = stack.results
     return record
