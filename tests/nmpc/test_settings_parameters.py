@@ -60,6 +60,7 @@ def _library_names(setup, settings, monkeypatch, tmp_path, configs=CONFIGS) -> l
     return names
 
 
+@pytest.mark.slow  # generates the C code of nine libraries (≈ 20 s), compiles none
 def test_one_build_serves_every_setting(setup, monkeypatch, tmp_path):
     default = _library_names(setup, NmpcSettings(), monkeypatch, tmp_path)
     study = _library_names(setup, STUDY, monkeypatch, tmp_path)
