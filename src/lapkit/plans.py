@@ -43,12 +43,6 @@ class PlansInForce:
         self.plans.appendleft((np.asarray(s_nodes, float), np.asarray(states, float),
                                np.asarray(inputs, float)))
 
-    def clear(self) -> None:
-        self.plans.clear()
-
-    def __len__(self) -> int:
-        return len(self.plans)
-
     def _covering(self, s: np.ndarray, plans):
         free = np.ones(len(s), dtype=bool)
         for plan in plans:

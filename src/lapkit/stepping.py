@@ -100,11 +100,7 @@ class ControlStack:
         self.awaiting: int | None = None  #: solve whose plan took effect, command not yet
         self.budget_s = nmpc.settings.lookahead_s
         self.overruns = 0
-        self.command = None
         self.solves: list[dict] = []
-        #: per row: (s_nodes, states, inputs) of the plan in use after the call; None when
-        #: skipped
-        self.plan_arrays: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = []
         self.ukf_rows: dict[str, list] = {k: [] for k in ("t_s", "valid", "mu_front_est",
                                                          "mu_rear_est", "dfz_n")}
         self.ukf_variances: list[np.ndarray] = []
@@ -138,9 +134,12 @@ class ControlStack:
             "solve_time_s": res.solve_time_s, "plan_wall_s": wall, "plan_cpu_s": cpu,
             "preparation_s": res.preparation_time_s, "objective": float(res.objective),
             "s0_m": float(res.s0_m), "mu_front_used": mu_f, "mu_rear_used": mu_r})
-        # the plan in use after the call (a failed call keeps the previous one)
-        self.plan_arrays.append((np.asarray(res.s_nodes_m, float),
-                                 np.asarray(res.states, float), np.asarray(res.inputs, float)))
+
+    @property
+    def plan_arrays(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray] | None]:
+        """Per row: ``(s_nodes, states, inputs)`` of the plan in use after the call (a failed
+        call keeps the previous one); None when skipped."""
+        return [None if r is None else (r.s_nodes_m, r.states, r.inputs) for r in self.results]
 
     def skip(self, t_s: float, s_m: float, reason: str) -> None:
         """An NMPC instant without a solve (no valid state to start from)."""
@@ -150,7 +149,6 @@ class ControlStack:
             "success": False, "skipped": True, "iterations": 0, "solve_time_s": nan,
             "plan_wall_s": nan, "plan_cpu_s": nan, "preparation_s": nan, "objective": nan,
             "s0_m": nan, "mu_front_used": self.mu_ctl[0], "mu_rear_used": self.mu_ctl[1]})
-        self.plan_arrays.append(None)
         self.lookahead_states.append(None)
         self.results.append(None)
 
@@ -209,7 +207,6 @@ class ControlStack:
             for name in COMMAND_NAMES:
                 row[f"{name}_plan"] = cmd[name]
             self.awaiting = None
-        self.command = cmd
         return cmd
 
 

@@ -39,6 +39,11 @@ def _hash_json(data) -> str:
     return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
 
 
+def vehicle_hash(vehicle: VehicleParams) -> str:
+    """Hash of a vehicle's parameters (the reference's ``hashes["vehicle"]``)."""
+    return _hash_json(vehicle.to_dict())
+
+
 def track_hash(track) -> str:
     """Hash of a track's geometry (all arrays and the length)."""
     digest = hashlib.sha256()
@@ -52,7 +57,7 @@ def input_hashes(track, vehicle: VehicleParams, settings: ReferenceSettings) -> 
     """Hashes of everything that determines a reference (and the cache key built from them)."""
     hashes = {
         "track": track_hash(track),
-        "vehicle": _hash_json(vehicle.to_dict()),
+        "vehicle": vehicle_hash(vehicle),
         "settings": _hash_json(settings.to_dict()),
     }
     hashes["key"] = _hash_json({**hashes, "format": REFERENCE_FORMAT_VERSION})

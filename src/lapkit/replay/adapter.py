@@ -64,10 +64,14 @@ class LoggedSignals:
     def __len__(self) -> int:
         return self.t_s.size
 
+    def rows_at(self, t_s) -> np.ndarray:
+        """The last row at or before each ``t_s``."""
+        return np.clip(np.searchsorted(self.t_s, np.asarray(t_s) + 1e-9, side="right") - 1, 0,
+                       len(self) - 1)
+
     def row_at(self, t_s: float) -> int:
-        """The last row at or before ``t_s`` (rows are on a uniform grid)."""
-        return int(np.clip(np.searchsorted(self.t_s, t_s + 1e-9, side="right") - 1, 0,
-                           len(self) - 1))
+        """The last row at or before ``t_s``."""
+        return int(self.rows_at(t_s))
 
     def measured_state(self, i: int) -> np.ndarray:
         """The model state with the measured ``r, V, β, e, Δφ`` of row ``i`` (the rest 0: the
@@ -86,7 +90,7 @@ class LoggedSignals:
         def at(values):
             return np.interp(t, self.t_s, values)
 
-        rows = np.clip(np.searchsorted(self.t_s, t + 1e-9, side="right") - 1, 0, len(self) - 1)
+        rows = self.rows_at(t)
         valid = self.valid
         ok = valid[rows] & valid[np.minimum(rows + 1, len(self) - 1)]
         s = at(np.where(np.isfinite(self.s_m), self.s_m, 0.0))

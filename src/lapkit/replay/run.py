@@ -140,7 +140,7 @@ def build_stack(nmpc, vehicle, road, settings: ReplaySettings, *, with_ukf: bool
                         ukf_dt_s=1.0 / settings.ukf_rate_hz)
 
 
-def replay_loop(signals: LoggedSignals, nmpc, vehicle, reference, road,
+def replay_loop(signals: LoggedSignals, nmpc, vehicle, road,
                 settings: ReplaySettings, instants: np.ndarray, *, with_ukf: bool,
                 progress: Callable[[dict], None] | None = None):
     """The stepping loop (:func:`lapkit.stepping.run_loop`) over the log from ``t = 0`` to the
@@ -151,7 +151,7 @@ def replay_loop(signals: LoggedSignals, nmpc, vehicle, reference, road,
 
     stack = build_stack(nmpc, vehicle, road, settings, with_ukf=with_ukf)
     t_end = float(signals.t_s[instants[-1]]) + nmpc.settings.lookahead_s
-    source = LogSource(signals, vehicle, road, reference, instants=instants, t_end_s=t_end,
+    source = LogSource(signals, vehicle, road, instants=instants, t_end_s=t_end,
                        rate_hz=settings.rate_hz, ukf_rate_hz=settings.ukf_rate_hz)
     rates = LoopRates(dt_s=0.002, nmpc_hz=settings.rate_hz, ukf_hz=settings.ukf_rate_hz,
                       lowlevel_hz=100.0)
@@ -160,9 +160,8 @@ def replay_loop(signals: LoggedSignals, nmpc, vehicle, reference, road,
     total = len(instants)
 
     def report(t: float) -> None:
-        done = sum(1 for r in stack.solves)
-        progress({"done": done, "total": total, "t_s": t, "log_s": max(t - t_first, 0.0),
-                  "wall_s": time.perf_counter() - wall0})
+        progress({"done": len(stack.solves), "total": total, "t_s": t,
+                  "log_s": max(t - t_first, 0.0), "wall_s": time.perf_counter() - wall0})
 
     run_loop(source, stack, rates, max_ticks=int(t_end / rates.dt_s) + 1,
              progress=report if progress is not None else None)
@@ -175,7 +174,7 @@ def logged_at_commands(solves: pd.DataFrame, signals: LoggedSignals) -> pd.DataF
     t = solves["t_cmd_s"].to_numpy(dtype=float) if "t_cmd_s" in solves \
         else np.full(len(solves), np.nan)
     ok = np.isfinite(t)
-    rows = np.array([signals.row_at(v) for v in t[ok]], dtype=int)
+    rows = signals.rows_at(t[ok])
     cols = {}
     for name in COMMAND_NAMES:
         cols[f"{name}_log"] = _pick(signals.commands[name], rows, ok)
@@ -203,24 +202,30 @@ def prediction_errors(solves: pd.DataFrame, plans: list[np.ndarray | None],
     """Plan minus what the car did at ``s0 + d`` for each distance ``d`` (NaN where the plan
     does not reach or the log does not go that far). The log is read at the first time it
     reaches that arc length (the running maximum of ``s``)."""
+    from lapkit.plans import interp_rows
+
     s_log = np.fmax.accumulate(np.where(np.isfinite(signals.s_m), signals.s_m, -np.inf))
     ok = np.isfinite(s_log) & np.r_[True, np.diff(s_log) > 0]
-    cols = {}
-    for short, state in PREDICTED.items():
-        logged = getattr(signals, state)[ok]
-        for d in distances_m:
-            name = f"pred_err_{short}_{d:g}m_{UNITS[short]}"
-            values = np.full(len(solves), np.nan)
-            for k, plan in enumerate(plans):
-                if plan is None:
-                    continue
-                target = plan[0, 0] + d
-                if target > plan[-1, 0] + 1e-9 or target > s_log[ok][-1]:
-                    continue
-                predicted = np.interp(target, plan[:, 0], plan[:, 1 + IX[state]])
-                values[k] = predicted - np.interp(target, s_log[ok], logged)
-            cols[name] = values
-    return pd.DataFrame(cols, index=solves.index)
+    s_ok = s_log[ok]
+    d = np.asarray(distances_m, dtype=float)
+    cols = [1 + IX[state] for state in PREDICTED.values()]
+    # the plan's states at s0 + d, one interpolation per plan (NaN where it does not reach)
+    predicted = np.full((len(plans), d.size, len(cols)), np.nan)
+    targets = np.full((len(plans), d.size), np.nan)
+    for k, plan in enumerate(plans):
+        if plan is None:
+            continue
+        target = plan[0, 0] + d
+        reach = target <= plan[-1, 0] + 1e-9
+        predicted[k, reach] = interp_rows(plan[:, 0], plan[:, cols], target[reach])
+        targets[k] = target
+    targets[~(targets <= s_ok[-1])] = np.nan  # beyond the log's end
+    out = {}
+    for j, (short, state) in enumerate(PREDICTED.items()):
+        logged = np.interp(targets, s_ok, getattr(signals, state)[ok])
+        for i, dist in enumerate(d):
+            out[f"pred_err_{short}_{dist:g}m_{UNITS[short]}"] = predicted[:, i, j] - logged[:, i]
+    return pd.DataFrame(out, index=solves.index)
 
 
 def plans_table(plans: list[np.ndarray | None], solve_index: np.ndarray) -> pd.DataFrame:

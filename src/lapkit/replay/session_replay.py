@@ -27,6 +27,7 @@ from lapkit.replay.run import (
     replay_window,
 )
 from lapkit.replay.stats import PAPER, grouped_statistics, solve_statistics, turn_labels
+from lapkit.stepping import COMMAND_NAMES
 
 
 class ReplayWarning(UserWarning):
@@ -99,8 +100,8 @@ def _segment_worker(job: dict) -> tuple[list[dict], list, pd.DataFrame]:
     signals = signals_from_session(session, source=job["session"])
     nmpc = build_nmpc(vehicle, session.track, reference, job["settings"])
     queue, index = job["progress"], job["index"]
-    stack = replay_loop(signals, nmpc, vehicle, reference,
-                        RoadSampler(session.track, reference), job["settings"],
+    stack = replay_loop(signals, nmpc, vehicle, RoadSampler(session.track, reference),
+                        job["settings"],
                         job["instants"], with_ukf=job["with_ukf"],
                         progress=lambda d: queue.put((index, d["done"])))
     warm = job["warmup"]
@@ -138,9 +139,8 @@ def replay_session(session, reference, vehicle, settings: ReplaySettings, *,
     wall0 = time.perf_counter()
     if workers <= 1:
         ctl = nmpc or build_nmpc(vehicle, session.track, reference, settings)
-        stack = replay_loop(signals, ctl, vehicle, reference,
-                            RoadSampler(session.track, reference), settings, instants,
-                            with_ukf=signals.has_can, progress=progress)
+        stack = replay_loop(signals, ctl, vehicle, RoadSampler(session.track, reference),
+                            settings, instants, with_ukf=signals.has_can, progress=progress)
         rows, arrays, ukf = stack.solves, stack.plan_arrays, ukf_frame(stack)
     else:
         rows, arrays, ukf = _parallel(signals, instants, settings, workers, session_path,
@@ -166,11 +166,12 @@ def replay_session(session, reference, vehicle, settings: ReplaySettings, *,
         ukf.insert(1, "s_m", np.interp(ukf["t_s"], signals.t_s, signals.s_m))
     log_s = float(signals.t_s[instants[-1]] - t_from) + 1.0 / settings.rate_hz
     from lapkit.nmpc import PRESETS
+    from lapkit.reference.build import vehicle_hash
 
     meta = {
         "settings": settings.to_dict(), "workers": workers,
         "config": PRESETS[settings.config].to_dict(),
-        "vehicle": vehicle.name, "vehicle_sha256": _fingerprint(vehicle.to_dict()),
+        "vehicle": vehicle.name, "vehicle_sha256": vehicle_hash(vehicle),
         "track": session.track.name,
         "reference": {"path": str(reference_path) if reference_path else None,
                       "hashes": reference.metadata.get("hashes"),
@@ -195,20 +196,10 @@ def replay_session(session, reference, vehicle, settings: ReplaySettings, *,
     return ReplayResult(solves=solves, plans=plans_df, ukf=ukf, meta=meta)
 
 
-def _fingerprint(data) -> str:
-    import hashlib
-    import json
-
-    from lapkit.fileio import jsonable
-
-    return hashlib.sha256(json.dumps(jsonable(data), sort_keys=True).encode()).hexdigest()
-
-
 def command_agreement(solves: pd.DataFrame) -> dict:
     """Median and 95th percentile of |plan − logged| of each command (NaN rows left out)."""
     out = {}
-    for name in ("steer_cmd_rad", "drive_torque_cmd_nm", "brake_torque_front_cmd_nm",
-                 "brake_torque_rear_cmd_nm"):
+    for name in COMMAND_NAMES:
         d = np.abs(solves[f"{name}_plan"] - solves[f"{name}_log"]).to_numpy(dtype=float)
         d = d[np.isfinite(d)]
         out[name] = {"median": float(np.median(d)) if d.size else math.nan,

@@ -19,10 +19,10 @@ class LogSource:
 
     drives = False
 
-    def __init__(self, signals: LoggedSignals, vehicle, road, reference, *,
+    def __init__(self, signals: LoggedSignals, vehicle, road, *,
                  instants: np.ndarray, t_end_s: float, rate_hz: float,
                  ukf_rate_hz: float = 62.5) -> None:
-        self.sig, self.vehicle, self.road, self.reference = signals, vehicle, road, reference
+        self.sig, self.vehicle, self.road = signals, vehicle, road
         self.t_end_s = t_end_s
         self.rate_hz = rate_hz
         self._wanted = {round(signals.t_s[i] * rate_hz) for i in instants}
@@ -44,7 +44,7 @@ class LogSource:
             return None
         i = int(valid[0])
         dfz = float(self.road.reference(self.sig.s_m[i], "dfz_n")[0, 0]) \
-            if self.reference is not None else 0.0
+            if self.road.reference_result is not None else 0.0
         return (float(self.sig.yaw_rate_radps[i]), float(self.sig.speed_mps[i]),
                 float(self.sig.sideslip_rad[i]), dfz)
 

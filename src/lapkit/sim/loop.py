@@ -394,19 +394,14 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
 
 def solve_columns(stack: ControlStack) -> dict[str, np.ndarray]:
     """The stack's solve rows as columns; the plans' s, V and e as (n, N+1) arrays (the plan
-    in use after each call)."""
+    in use after each call; the simulator skips no instant)."""
     rows = stack.solves
     keys = [k for k in rows[0] if not k.endswith(("_plan", "_cmd_s", "_cmd_m"))] if rows else []
     out = {k: np.asarray([r[k] for r in rows]) for k in keys}
-    in_use = []
-    last = None
-    for arrays in stack.plan_arrays:
-        last = arrays if arrays is not None else last
-        in_use.append(last)
-    if rows and all(a is not None for a in in_use):
-        out["plan_s_m"] = np.vstack([a[0] for a in in_use])
-        out["plan_speed_mps"] = np.vstack([a[1][:, IX["speed_mps"]] for a in in_use])
-        out["plan_e_m"] = np.vstack([a[1][:, IX["e_m"]] for a in in_use])
+    if rows:
+        out["plan_s_m"] = np.vstack([r.s_nodes_m for r in stack.results])
+        out["plan_speed_mps"] = np.vstack([r.states[:, IX["speed_mps"]] for r in stack.results])
+        out["plan_e_m"] = np.vstack([r.states[:, IX["e_m"]] for r in stack.results])
     else:
         out["plan_s_m"] = out["plan_speed_mps"] = out["plan_e_m"] = np.zeros((0, 0))
     return out
