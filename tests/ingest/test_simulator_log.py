@@ -30,3 +30,8 @@ def test_session_matches_simulation_truth():
         expected = np.interp(t[inside], t_truth, [row[name] for row in truth])
         error = table[name].to_numpy()[inside] - expected
         assert np.median(np.abs(error)) < tolerance, (name, np.median(np.abs(error)))
+    # the true friction passes through as session columns, equal to the topic's rows
+    for name in ("mu_front", "mu_rear"):
+        expected = np.interp(t[inside], t_truth, [row[name] for row in truth])
+        np.testing.assert_allclose(table[f"true_mu_{name[3:]}"].to_numpy()[inside], expected,
+                                   rtol=1e-9)

@@ -65,6 +65,7 @@ SCHEMA: dict[str, tuple[str, str]] = {
     "roadwheel_angle_cmd_rad": ("rad", "continuous"),
     "engine_torque_cmd_nm": ("N.m", "continuous"), "drive_torque_cmd_nm": ("N.m", "continuous"),
     **{f"brake_torque_{w}_cmd_nm": ("N.m", "continuous") for w in WHEELS},
+    "true_mu_front": ("1", "truth"), "true_mu_rear": ("1", "truth"),
     "s_m": ("m", "derived"), "e_m": ("m", "derived"), "dphi_rad": ("rad", "derived"),
     "s_unwrapped_m": ("m", "derived"), "lap": ("", "derived"),
     "lap_distance_m": ("m", "derived"),
@@ -213,6 +214,28 @@ def _can_series(logs: list[RawLog], mapping: dict[str, Any], db, meta: dict[str,
     return out
 
 
+#: the simulator's truth topic and its friction fields → session columns (docs/ingest.md)
+TRUTH_TOPIC = "/lapkit/truth"
+TRUTH_FRICTION = {"mu_front": "true_mu_front", "mu_rear": "true_mu_rear"}
+
+
+def _true_friction(logs: list[RawLog], grid: np.ndarray, max_gap_s: float
+                   ) -> dict[str, np.ndarray]:
+    """The true road friction per axle where a log carries it (a simulator log's truth
+    topic), resampled to the session's grid; nothing for a real car's log."""
+    out: dict[str, np.ndarray] = {}
+    for lg in logs:
+        topic = lg.topics.get(TRUTH_TOPIC)
+        if topic is None or not topic.json_rows:
+            continue
+        t = topic.log_time_ns.astype(float) * 1e-9
+        for field_name, column in TRUTH_FRICTION.items():
+            v = np.array([row.get(field_name, np.nan) for row in topic.json_rows], float)
+            if np.isfinite(v).any():
+                out[column] = resample(Series(t, v), grid, max(max_gap_s, 0.2))
+    return out
+
+
 def _topic_summary(logs: list[RawLog]) -> str:
     names = sorted({f"{t.name} ({t.msgtype}, {t.count})" for lg in logs
                     for t in lg.topics.values()})
@@ -298,6 +321,7 @@ def ingest(
     # ---- JSON topics (controller internals, truth): passed through in the sidecar summary
     meta["json_topics"] = {t.name: t.count for lg in logs for t in lg.topics.values()
                            if t.json_rows is not None and t.name in mp["json_topics"]}
+    cols.update(_true_friction(logs, grid, max_gap))
 
     # ---- derived
     md_ = trk.metadata
