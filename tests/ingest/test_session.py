@@ -67,8 +67,11 @@ def test_same_table_from_every_format(written, session, track):
     ref = session.table
     for key in (("bag",), ("ros2_sqlite3",), ("ros2_mcap",), ("ncom", "candump")):
         tb = ingest([written[k] for k in key], track=track).table
-        assert list(tb.columns) == list(ref.columns)
-        num = ref.select_dtypes("number").columns
+        # NCOM + candump carry no /lapkit/truth topic: no true-friction columns
+        truth = ["true_mu_front", "true_mu_rear"] if "ncom" in key else []
+        assert not set(truth) & set(tb.columns)
+        assert list(tb.columns) == [c for c in ref.columns if c not in truth]
+        num = [c for c in ref.select_dtypes("number").columns if c not in truth]
         a, b = tb[num].to_numpy(float), ref[num].to_numpy(float)
         np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
         # candump keeps microseconds: CAN channels move by < 1 µs of signal
