@@ -52,6 +52,14 @@ def clean_times(t: FloatArray, max_gap_s: float) -> tuple[NDArray[np.intp], Time
     return order, rep
 
 
+def gap_limit(t: FloatArray, max_gap_s: float) -> float:
+    """The longest interval of a stream that is not a dropout: ``max_gap_s``, or 1.5 times
+    the stream's median sample interval when it is published more slowly than that."""
+    d = np.diff(t[np.isfinite(t)])
+    d = d[d > 0]
+    return float(max(max_gap_s, 1.5 * np.median(d))) if d.size else float(max_gap_s)
+
+
 def resample(s: Series, grid: FloatArray, max_gap_s: float) -> FloatArray:
     """Continuous: linear interpolation, NaN across gaps longer than ``max_gap_s`` and outside
     the data; angles unwrapped first and wrapped to (−π, π] after. Discrete: the previous
@@ -159,7 +167,12 @@ def nav_from_ncom(logs: list[RawLog], topics: list[str]
 
 def nav_from_driver(logs: list[RawLog], nav: dict[str, object]
                     ) -> tuple[dict[str, Series], dict[str, object]] | None:
-    """The OxTS driver topics (Imu, NavSatFix, TwistStamped or Odometry)."""
+    """The OxTS driver topics (Imu, NavSatFix, TwistStamped or Odometry).
+
+    Positions come from NavSatFix, else from the Odometry pose, read as ENU metres in the
+    track's local frame (``x_m, y_m, z_m``; the OxTS driver's ``map`` frame); attitude from
+    the Imu, else from the Odometry orientation; ENU velocity = the body twist (TwistStamped,
+    else Odometry) rotated by that attitude."""
 
     def find(key: str):
         name = str(nav.get(key, ""))
@@ -187,20 +200,33 @@ def nav_from_driver(logs: list[RawLog], nav: dict[str, object]
                    pos_acc_m=Series(t, np.sqrt(c["position_covariance"][:, 0]
                                                + c["position_covariance"][:, 4]), "discrete"))
         used.append(fix.name)
-    if imu is not None:
-        c = imu.columns
-        t = _stamp_s(c, imu.log_time_ns)
-        roll, pitch, yaw = euler_from_quaternion(c["orientation.x"], c["orientation.y"],
-                                                 c["orientation.z"], c["orientation.w"])
+    elif odom is not None:  # no fix: positions from the odometry pose (the track's ENU frame)
+        c = odom.columns
+        t = _stamp_s(c, odom.log_time_ns)
+        out.update(x_m=Series(t, c["pose.pose.position.x"]),
+                   y_m=Series(t, c["pose.pose.position.y"]),
+                   z_m=Series(t, c["pose.pose.position.z"]))
+        used.append(odom.name)
+    att = imu if imu is not None else (odom if fix is None else None)
+    if att is not None:
+        c = att.columns
+        t = _stamp_s(c, att.log_time_ns)
+        q = "orientation." if att is imu else "pose.pose.orientation."
+        roll, pitch, yaw = euler_from_quaternion(c[q + "x"], c[q + "y"], c[q + "z"], c[q + "w"])
         out.update(roll_rad=Series(t, roll, "angle"), pitch_rad=Series(t, pitch, "angle"),
-                   heading_rad=Series(t, yaw, "angle"),
-                   roll_rate_radps=Series(t, c["angular_velocity.x"]),
-                   pitch_rate_radps=Series(t, c["angular_velocity.y"]),
-                   yaw_rate_radps=Series(t, c["angular_velocity.z"]),
-                   ax_mps2=Series(t, c["linear_acceleration.x"]),
-                   ay_mps2=Series(t, c["linear_acceleration.y"]),
-                   az_mps2=Series(t, c["linear_acceleration.z"]))
-        used.append(imu.name)
+                   heading_rad=Series(t, yaw, "angle"))
+        if att is imu:
+            out.update(roll_rate_radps=Series(t, c["angular_velocity.x"]),
+                       pitch_rate_radps=Series(t, c["angular_velocity.y"]),
+                       yaw_rate_radps=Series(t, c["angular_velocity.z"]),
+                       ax_mps2=Series(t, c["linear_acceleration.x"]),
+                       ay_mps2=Series(t, c["linear_acceleration.y"]),
+                       az_mps2=Series(t, c["linear_acceleration.z"]))
+            used.append(imu.name)
+        else:  # body rates from the odometry twist
+            out.update(roll_rate_radps=Series(t, c["twist.twist.angular.x"]),
+                       pitch_rate_radps=Series(t, c["twist.twist.angular.y"]),
+                       yaw_rate_radps=Series(t, c["twist.twist.angular.z"]))
         src = vel if vel is not None else odom
         if src is not None:
             c2 = src.columns
@@ -213,4 +239,7 @@ def nav_from_driver(logs: list[RawLog], nav: dict[str, object]
                                   c2[pre + "linear.z"])
             out.update(ve_mps=Series(t2, e), vn_mps=Series(t2, n), vu_mps=Series(t2, u))
             used.append(src.name)
-    return out, {"source": "driver", "topics": used}
+    positions = ("NavSatFix" if fix is not None else
+                 f"odometry pose ({odom.name}, taken as the track's local ENU frame)")
+    return out, {"source": "driver", "topics": list(dict.fromkeys(used)),
+                 "positions": positions}

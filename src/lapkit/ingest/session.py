@@ -26,6 +26,7 @@ from lapkit.ingest.channels import (
     Series,
     clean_times,
     enu_to_body,
+    gap_limit,
     nav_from_driver,
     nav_from_ncom,
     resample,
@@ -254,7 +255,7 @@ def ingest(
 ) -> Session:
     """Read ``paths`` (any mix of supported logs) into one :class:`Session`."""
     from lapkit.track import load_track
-    from lapkit.track.geodesy import geodetic_to_enu
+    from lapkit.track.geodesy import enu_to_geodetic, geodetic_to_enu
 
     if not paths:
         raise InputError("no log given")
@@ -292,9 +293,18 @@ def ingest(
                          source=", ".join(str(p) for p in paths))
     nav_series, nav_meta = nav
     meta["nav"] = nav_meta
-    pos = nav_series["lat_rad"]
-    order, rep = clean_times(pos.t, max_gap)
+    pos_key = "lat_rad" if "lat_rad" in nav_series else "x_m"
+    if pos_key not in nav_series:
+        raise InputError("no positions: navigation topics without NavSatFix or Odometry pose; "
+                         f"topics found: {_topic_summary(logs)}",
+                         source=", ".join(str(p) for p in paths))
+    pos = nav_series[pos_key]
+    # a topic published slower than 1 / max_gap_s (NavSatFix at 5 Hz) is not a dropout at
+    # every sample: each series' gap limit is at least 1.5 of its median interval
+    gap_of = {name: gap_limit(s.t, max_gap) for name, s in nav_series.items()}
+    order, rep = clean_times(pos.t, gap_of[pos_key])
     time_meta = {"nav_backwards_steps": rep.backwards, "nav_duplicate_stamps": rep.duplicates,
+                 "nav_gap_limit_s": gap_of[pos_key],
                  "nav_gaps": [{"from_s": a, "to_s": b, "length_s": b - a} for a, b in rep.gaps]}
     for name, s in list(nav_series.items()):
         o, _ = clean_times(s.t, max_gap)
@@ -307,7 +317,8 @@ def ingest(
     grid = t0 + np.arange(0.0, t_nav[-1] - t0 + 0.5 / rate_hz, 1.0 / rate_hz)
     cols: dict[str, np.ndarray] = {"t_s": grid - t0, "unix_time_s": grid}
     for name, s in nav_series.items():
-        cols[name] = resample(s, grid, max_hold if s.kind == "discrete" else max_gap)
+        cols[name] = resample(s, grid, max(max_hold, gap_of[name]) if s.kind == "discrete"
+                              else gap_of[name])
 
     # ---- CAN
     can_series = _can_series(logs, mp, db, meta)
@@ -328,13 +339,15 @@ def ingest(
     if "origin_lat_deg" not in md_:
         raise InputError("track has no geodetic origin; cannot place GNSS positions on it",
                          source=trk.name)
-    nan = np.full(grid.shape, np.nan)
-    for k in ("lat_rad", "lon_rad"):
-        cols.setdefault(k, nan)
-    x, y, z = geodetic_to_enu(np.degrees(cols["lat_rad"]), np.degrees(cols["lon_rad"]),
-                              cols.get("alt_m", np.zeros(grid.shape)),
-                              md_["origin_lat_deg"], md_["origin_lon_deg"],
-                              md_.get("origin_alt_m", 0.0))
+    origin = (md_["origin_lat_deg"], md_["origin_lon_deg"], md_.get("origin_alt_m", 0.0))
+    if pos_key == "x_m":  # odometry positions in the track's ENU frame -> lat/lon/alt
+        x, y = cols["x_m"], cols["y_m"]
+        z = cols.get("z_m", np.zeros(grid.shape))
+        lat, lon, alt = enu_to_geodetic(x, y, z, *origin)
+        cols.update(lat_rad=np.radians(lat), lon_rad=np.radians(lon), alt_m=alt)
+    else:
+        x, y, z = geodetic_to_enu(np.degrees(cols["lat_rad"]), np.degrees(cols["lon_rad"]),
+                                  cols.get("alt_m", np.zeros(grid.shape)), *origin)
     cols.update(x_m=x, y_m=y, z_m=z)
     ve, vn, vu = (cols.get(k, np.full(grid.shape, np.nan)) for k in ("ve_mps", "vn_mps", "vu_mps"))
     cols["speed_mps"] = np.sqrt(ve**2 + vn**2 + vu**2)
