@@ -15,6 +15,7 @@ from lapkit.cli import _threads  # noqa: F401  (before anything imports numpy)
 from lapkit.cli.ingest_cmd import info, ingest
 from lapkit.cli.reference_cmd import reference
 from lapkit.cli.replay_cmd import replay
+from lapkit.cli.report_cmd import report
 from lapkit.cli.simulate_cmd import simulate
 from lapkit.cli.track_cmd import app as track_app
 from lapkit.cli.vehicle_cmd import app as vehicle_app
@@ -37,6 +38,7 @@ app.command("ingest")(ingest)
 app.command("info")(info)
 app.command("simulate")(simulate)
 app.command("replay")(replay)
+app.command("report")(report)
 
 
 def _version(value: bool) -> None:

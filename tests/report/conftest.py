@@ -1,0 +1,65 @@
+"""A report of two sessions once per test run: the shipped 800 m simulator log (with a real
+replay of T1's braking zone and entry, and its true friction) and a synthetic log with one
+complete lap (lap and sector tables), against the Thunderhill West reference."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+SAMPLE = Path(__file__).resolve().parents[2] / "sample_logs" / "thw_adaptive_muinit085.mcap"
+#: the replayed stretch of the sample log (m): T1's braking zone and entry
+WINDOW = {"from_s_m": 250.0, "to_s_m": 400.0}
+
+
+@dataclass
+class ReportFiles:
+    html: Path
+    pdf: Path
+    pdf_page_titles: list[str]
+    figure_count: int
+    sessions: list[Path]
+    replay: Path
+    reference: Path
+    report: object  # lapkit.report.Report (its tables and figures, before closing)
+
+
+@pytest.fixture(scope="session")
+def report_inputs(thw_reference, written, tmp_path_factory):
+    """``(sample session, synthetic session, replay, reference)`` paths."""
+    from lapkit.ingest import ingest
+    from lapkit.replay import ReplaySettings, replay_session, write_replay
+
+    _, vehicle, _, reference = thw_reference
+    folder = tmp_path_factory.mktemp("report-inputs")
+    ref_path = folder / "reference.parquet"
+    reference.save(ref_path)
+    sample = folder / "muinit085.parquet"
+    session = ingest([SAMPLE], track="thunderhill_west")
+    session.write(sample)
+    synthetic = folder / "synthetic.parquet"
+    ingest([written["mcap"]], track="thunderhill_west").write(synthetic)
+    result = replay_session(session, reference, vehicle,
+                            ReplaySettings(config="ipopt-warm", mu_init=0.85, **WINDOW))
+    replay = folder / "replay.parquet"
+    write_replay(result, replay)
+    return sample, synthetic, replay, ref_path
+
+
+@pytest.fixture(scope="session")
+def report_files(report_inputs, tmp_path_factory) -> ReportFiles:
+    from lapkit.report import build_report, load_reference, load_runs, write_report
+    from lapkit.report.render import pdf_page_titles
+
+    sample, synthetic, replay, ref_path = report_inputs
+    runs = load_runs([sample, synthetic], [replay])
+    reference = load_reference(ref_path, "thunderhill_west")
+    report = build_report(runs, reference, reference_path=ref_path)
+    html = tmp_path_factory.mktemp("report") / "report.html"
+    paths = write_report(report, html, pdf=True)
+    return ReportFiles(html=paths["html"], pdf=paths["pdf"],
+                       pdf_page_titles=pdf_page_titles(report),
+                       figure_count=len(report.figures), sessions=[sample, synthetic],
+                       replay=replay, reference=ref_path, report=report)
