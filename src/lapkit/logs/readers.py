@@ -18,7 +18,9 @@ for everything else. Raw NCOM files appear as topic ``ncom`` and CAN log files a
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import io
 import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -165,14 +167,36 @@ def read_mcap(path: Path, progress: Progress | None = None) -> RawLog:
         topic = TopicData(ch.topic, msgtype, np.asarray(times[cid], dtype=np.int64))
         log.topics[ch.topic] = topic
         raws = datas[cid]
-        if ch.message_encoding == "json":
-            topic.msgtype = "json"
-            topic.json_rows = [json.loads(r) for r in raws]
-            topic.decoded = True
-        elif ch.message_encoding == "cdr" and schema is not None:
-            decoder = factory.decoder_for("cdr", schema)
-            _decode_cdr_topic(topic, raws, decoder, ros1=False)
+        try:
+            if ch.message_encoding == "json":
+                topic.msgtype = "json"
+                topic.json_rows = [json.loads(r) for r in raws]
+                topic.decoded = True
+            elif ch.message_encoding == "cdr" and schema is not None:
+                # every schema parsed, so that one mcap_ros2 cannot read is reported (a
+                # rosbag2 service-event channel) even when lapkit would not decode its type
+                try:
+                    with contextlib.redirect_stderr(io.StringIO()):  # its parser prints
+                        decoder = factory.decoder_for("cdr", schema)
+                except Exception as err:
+                    what = ("a service's schema, " if "/srv/" in schema.name else "")
+                    _undecodable(log, topic, err, f"{what}not parsed by mcap_ros2")
+                    continue
+                _decode_cdr_topic(topic, raws, decoder, ros1=False)
+        except Exception as err:  # mcap_ros2 / json raise many types on bad data
+            _undecodable(log, topic, err, "messages not decodable")
     return log
+
+
+def _undecodable(log: RawLog, topic: TopicData, err: Exception, what: str) -> None:
+    """Keep ``topic``'s count and times, drop what was decoded, warn naming the channel."""
+    topic.columns, topic.json_rows, topic.decoded = {}, None, False
+    text = str(err).strip().splitlines()
+    reason = f"{what}: {type(err).__name__}" + (f" {text[0][:80]!r}" if text else "")
+    log.stats.setdefault("undecodable_topics", {})[topic.name] = {
+        "type": topic.msgtype, "messages": topic.count, "reason": reason}
+    log.warnings.append(f"{log.path}: topic {topic.name} ({topic.msgtype}, {topic.count} "
+                        f"messages) cannot be decoded ({reason}); skipped (counted only)")
 
 
 # ----------------------------------------------------------------------------- rosbags
@@ -223,7 +247,10 @@ def read_rosbag(path: Path, progress: Progress | None = None) -> RawLog:
             def one(raw, msgtype=msgtype):
                 return reader.deserialize(raw, msgtype)
 
-            _decode_cdr_topic(topic, datas[cid], one, ros1=ros1)
+            try:
+                _decode_cdr_topic(topic, datas[cid], one, ros1=ros1)
+            except Exception as err:  # rosbags raises several types on bad data
+                _undecodable(log, topic, err, "messages not decodable")
     finally:
         reader.close()
     if progress is not None:
