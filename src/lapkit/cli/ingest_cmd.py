@@ -30,8 +30,9 @@ def ingest(
 ) -> None:
     """Read raw OxTS/CAN logs into one session table (Parquet + JSON sidecar)."""
     from lapkit.ingest import ingest as run_ingest
+    from lapkit.ingest.session import sidecar_path
 
-    for p in (output, output.with_suffix(".json")):
+    for p in (output, sidecar_path(output)):
         if p.exists() and not force:
             raise OutputExistsError(f"{p}: exists; pass --force to overwrite")
     with _progress() as bar:

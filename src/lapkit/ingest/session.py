@@ -134,9 +134,10 @@ class Session:
         return cls(table=table, laps=laps, meta=meta, track=trk)
 
     def write(self, path: str | Path, *, force: bool = False) -> tuple[Path, Path]:
-        """Parquet table at ``path`` + JSON sidecar beside it (``.json``), both atomic."""
+        """Parquet table at ``path`` (``.parquet``) + JSON sidecar beside it (``.json``), both
+        atomic."""
         target = Path(path)
-        sidecar = target.with_suffix(".json")
+        sidecar = sidecar_path(target)
         for p in (target, sidecar):
             if p.exists() and not force:
                 raise OutputExistsError(f"{p}: exists; pass --force to overwrite")
@@ -145,6 +146,16 @@ class Session:
         with atomic_path(sidecar, force=force) as tmp:
             tmp.write_text(json.dumps(jsonable(self.meta), indent=2))
         return target, sidecar
+
+
+def sidecar_path(table: str | Path) -> Path:
+    """The JSON sidecar of the session table ``table``, which must end in ``.parquet`` (so
+    that the two can never be the same file)."""
+    target = Path(table)
+    if target.suffix.lower() != ".parquet":
+        raise InputError(f"a session table must end in .parquet (its JSON sidecar is written "
+                         f"beside it as {target.stem}.json)", source=target)
+    return target.with_suffix(".json")
 
 
 def _track_source(track: Any, trk: Any) -> str:
