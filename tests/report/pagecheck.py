@@ -680,6 +680,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("pagecheck: needs Chromium (apt-get install chromium) and Playwright "
               "(pip install -e '.[test]')", file=sys.stderr)
         return 2
+    if not args.html.is_file():
+        print(f"pagecheck: no such file: {args.html}", file=sys.stderr)
+        return 2
     if args.command == "screenshot":
         out, problems = screenshot_html(args.html, args.png, width=args.width,
                                         height=args.height)
