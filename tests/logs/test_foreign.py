@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from lapkit.ingest import ingest
@@ -86,3 +87,65 @@ def test_cli_ingest_names_what_is_missing_in_one_line(cli, tmp_path):
     assert err.startswith(f"error: {SERVICES_MCAP}: no navigation data")
     assert err.count("\n") == 1 and "Traceback" not in err
     assert not list(tmp_path.iterdir())  # nothing written
+
+
+# ----------------------------------------------------------------- ROS 2 bags whose QoS differ
+TALKER_TOPICS = {"/topic": 10, "/rosout": 10, "/parameter_events": 0}
+
+
+def storage_messages(path):
+    """(topic, log time ns) of every message in a rosbag2 storage file, read with sqlite3 or
+    mcap's reader (not rosbags)."""
+    if path.suffix == ".db3":
+        import sqlite3
+
+        with sqlite3.connect(path) as db:
+            return db.execute("SELECT topics.name, messages.timestamp FROM messages JOIN topics "
+                              "ON messages.topic_id = topics.id ORDER BY timestamp").fetchall()
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        return [(ch.topic, m.log_time) for _, ch, m in make_reader(f).iter_messages()]
+
+
+@pytest.mark.parametrize("folder,storage", [("talker_sqlite3", "talker.db3"),
+                                            ("talker_mcap", "talker.mcap")])
+def test_rosbag2_talker_bags_whose_qos_differ_are_read(folder, storage):
+    from ruamel.yaml import YAML
+
+    path = FOREIGN / "rosbag2" / folder
+    meta = YAML(typ="safe").load((path / "metadata.yaml").read_text())
+    listed = {t["topic_metadata"]["name"]: t["message_count"]
+              for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]}
+    assert listed == TALKER_TOPICS
+    rows = storage_messages(path / storage)
+    log = read_log(path)
+    assert {t.name: t.count for t in log.topics.values()} == listed
+    assert log.message_count == len(rows) == 20
+    for name in ("/topic", "/rosout"):
+        np.testing.assert_array_equal(log.topics[name].log_time_ns,
+                                      [t for n, t in rows if n == name])
+    assert any("read the storage file(s) directly: 20 messages" in w for w in log.warnings)
+
+
+def test_lapkit_bag_with_other_qos_in_metadata_gives_the_same_session(written, track, tmp_path):
+    import shutil
+
+    bag = tmp_path / "qos_ros2"
+    shutil.copytree(written["ros2_sqlite3"], bag)
+    meta = bag / "metadata.yaml"
+    qos = ('"- history: 3\\n  depth: 0\\n  reliability: 1\\n  durability: 2\\n  deadline:\\n'
+           '    sec: 0\\n    nsec: 0\\n  lifespan:\\n    sec: 0\\n    nsec: 0\\n  liveliness: 1'
+           '\\n  liveliness_lease_duration:\\n    sec: 0\\n    nsec: 0\\n'
+           '  avoid_ros_namespace_conventions: false"')
+    text = meta.read_text()
+    assert text.count("offered_qos_profiles: []") >= 6
+    meta.write_text(text.replace("offered_qos_profiles: []", f"offered_qos_profiles: {qos}"))
+    rows = storage_messages(next(bag.glob("*.db3")))
+    log = read_log(bag)
+    assert log.message_count == len(rows) > 50_000
+    assert any("read the storage file(s) directly" in w for w in log.warnings)  # it did differ
+    ref = ingest([written["ros2_sqlite3"]], track=track)
+    s = ingest([bag], track=track)
+    np.testing.assert_array_equal(s.table.select_dtypes("number").to_numpy(float),
+                                  ref.table.select_dtypes("number").to_numpy(float))

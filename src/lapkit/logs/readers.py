@@ -200,59 +200,113 @@ def _undecodable(log: RawLog, topic: TopicData, err: Exception, what: str) -> No
 
 
 # ----------------------------------------------------------------------------- rosbags
-def read_rosbag(path: Path, progress: Progress | None = None) -> RawLog:
-    """ROS 1 ``.bag`` or ROS 2 bag folder through rosbags' AnyReader."""
+def _open_bag(paths: list[Path], source: Path):
     from rosbags.highlevel import AnyReader
 
-    size, digest = _hash(path)
-    fmt = "ros2bag" if path.is_dir() else "ros1bag"
-    log = RawLog(path, fmt, size, digest)
     try:
-        reader = AnyReader([path], default_typestore=md.typestore_ros2())
+        reader = AnyReader(paths, default_typestore=md.typestore_ros2())
         reader.open()
     except Exception as err:  # rosbags: ReaderError, AnyReaderError, sqlite3 errors
         raise LogError(f"cannot open bag ({type(err).__name__}: {err}); if it was cut short, "
                        "reindex it (ROS 1: `rosbag reindex`; ROS 2: `ros2 bag reindex`)",
-                       source=path) from err
+                       source=source) from err
+    return reader
+
+
+@dataclass
+class _BagRead:
+    """Messages of one rosbags reader, per (topic, type), in the order read (time order)."""
+
+    reader: Any
+    expected: int
+    times: dict[tuple[str, str], list[int]] = field(default_factory=dict)
+    datas: dict[tuple[str, str], list[bytes]] = field(default_factory=dict)
+    n: int = 0
+    error: Exception | None = None
+
+
+def _read_bag(reader, size: int, progress: Progress | None) -> _BagRead:
+    out = _BagRead(reader, sum(c.msgcount for c in reader.connections))
+    for c in reader.connections:
+        out.times.setdefault((c.topic, c.msgtype), [])
+        out.datas.setdefault((c.topic, c.msgtype), [])
     try:
-        conns = {c.id: c for c in reader.connections}
-        times: dict[int, list[int]] = {c: [] for c in conns}
-        datas: dict[int, list[bytes]] = {c: [] for c in conns}
-        expected = sum(c.msgcount for c in reader.connections)
-        n = 0
-        try:
-            for conn, t, raw in reader.messages():
-                times[conn.id].append(t)
-                datas[conn.id].append(bytes(raw))
-                n += 1
-                if progress is not None and not n % 20000:
-                    progress(int(size * n / max(expected, 1)), size)
-        except Exception as err:
-            log.lost = {"messages_read": n, "messages_expected": expected,
+        for conn, t, raw in reader.messages():
+            key = (conn.topic, conn.msgtype)
+            out.times[key].append(t)
+            out.datas[key].append(bytes(raw))
+            out.n += 1
+            if progress is not None and not out.n % 20000:
+                progress(int(size * out.n / max(out.expected, 1)), size)
+    except Exception as err:  # rosbags raises many types on a damaged file
+        out.error = err
+    return out
+
+
+def read_rosbag(path: Path, progress: Progress | None = None) -> RawLog:
+    """ROS 1 ``.bag`` or ROS 2 bag folder through rosbags' AnyReader.
+
+    The messages read are compared with the count the bag's index (ROS 1) or ``metadata.yaml``
+    (ROS 2) states. rosbags drops a ROS 2 connection whose QoS or type hash in
+    ``metadata.yaml`` differs from the storage's; the storage files (``.db3``/``.mcap``) are
+    then read directly (their own topic tables), and any shortfall left is a warning.
+    """
+    size, digest = _hash(path)
+    fmt = "ros2bag" if path.is_dir() else "ros1bag"
+    log = RawLog(path, fmt, size, digest)
+    got = _read_bag(_open_bag([path], path), size, progress)
+    readers = [got.reader]
+    try:
+        expected = got.expected
+        if path.is_dir() and got.n < expected and got.error is None:
+            files = sorted(p for p in path.iterdir() if p.suffix in (".db3", ".mcap"))
+            direct = _read_bag(_open_bag(files, path), size, progress) if files else None
+            if direct is not None:
+                readers.append(direct.reader)
+            if direct is not None and direct.n > got.n:
+                log.warnings.append(
+                    f"{path}: metadata.yaml and the storage disagree (rosbags matched {got.n} "
+                    f"of the {expected} messages metadata.yaml lists: QoS or type hash "
+                    f"differ); read the storage file(s) directly: {direct.n} messages")
+                log.stats["read_storage_directly"] = {
+                    "files": [p.name for p in files], "messages_via_metadata": got.n,
+                    "messages_direct": direct.n}
+                got = direct
+        if got.error is not None:
+            err = got.error
+            log.lost = {"messages_read": got.n, "messages_expected": expected,
                         "reason": f"{type(err).__name__}: {err}"}
-            log.warnings.append(f"{path}: bag damaged after {n} of {expected} messages "
-                                f"({type(err).__name__}); {expected - n} lost")
-            if n == 0:
+            log.warnings.append(f"{path}: bag damaged after {got.n} of {expected} messages "
+                                f"({type(err).__name__}); {expected - got.n} lost")
+            if got.n == 0:
                 raise LogError(f"bag is damaged, no message readable ({err})",
                                source=path) from err
+        elif got.n != expected:
+            log.lost = {"messages_read": got.n, "messages_expected": expected,
+                        "reason": "count differs from the bag's index / metadata.yaml"}
+            log.warnings.append(f"{path}: read {got.n} messages, the bag's "
+                                f"{'metadata.yaml' if path.is_dir() else 'index'} lists "
+                                f"{expected}; {abs(expected - got.n)} "
+                                f"{'missing' if got.n < expected else 'unlisted'}")
+        reader = got.reader
         ros1 = not reader.is2
-        for cid, conn in conns.items():
-            topic = TopicData(conn.topic, conn.msgtype, np.asarray(times[cid], dtype=np.int64))
-            if conn.topic in log.topics:  # same topic in two connections
-                prev = log.topics[conn.topic]
-                topic.log_time_ns = np.concatenate([prev.log_time_ns, topic.log_time_ns])
-            log.topics[conn.topic] = topic
-            msgtype = conn.msgtype
+        for (name, msgtype), times in got.times.items():
+            if not times and name in log.topics:
+                continue
+            key = name if name not in log.topics else f"{name} [{msgtype}]"
+            topic = TopicData(key, msgtype, np.asarray(times, dtype=np.int64))
+            log.topics[key] = topic
 
             def one(raw, msgtype=msgtype):
                 return reader.deserialize(raw, msgtype)
 
             try:
-                _decode_cdr_topic(topic, datas[cid], one, ros1=ros1)
+                _decode_cdr_topic(topic, got.datas[(name, msgtype)], one, ros1=ros1)
             except Exception as err:  # rosbags raises several types on bad data
                 _undecodable(log, topic, err, "messages not decodable")
     finally:
-        reader.close()
+        for r in readers:
+            r.close()
     if progress is not None:
         progress(size, size)
     return log
