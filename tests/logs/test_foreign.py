@@ -149,3 +149,64 @@ def test_lapkit_bag_with_other_qos_in_metadata_gives_the_same_session(written, t
     s = ingest([bag], track=track)
     np.testing.assert_array_equal(s.table.select_dtypes("number").to_numpy(float),
                                   ref.table.select_dtypes("number").to_numpy(float))
+
+
+# --------------------------------------------------------------------------- truncated BLF
+def python_can_frames(path):
+    """Frames python-can's BLFReader yields before it stops or fails."""
+    import can
+
+    n = 0
+    try:
+        for _ in can.BLFReader(str(path)):
+            n += 1
+    except Exception:  # struct.error on a cut container
+        pass
+    return n
+
+
+def blf_header(path):
+    """(file size, object count) as the BLF header states them (bytes 16-23, 32-35)."""
+    import struct
+
+    head = Path(path).read_bytes()[:36]
+    size, _, objects = struct.unpack_from("<QQL", head, 16)
+    return size, objects
+
+
+def test_foreign_blf_cut_short_keeps_the_frames_before_and_warns(tmp_path):
+    src = FOREIGN / "python-can" / "issue_1905.blf"
+    assert blf_header(src) == (524, 22) and python_can_frames(src) == 22
+    cut = tmp_path / "cut.blf"
+    cut.write_bytes(src.read_bytes()[:300])
+    kept = python_can_frames(cut)
+    assert kept == 10
+    log = read_log(cut)
+    assert log.message_count == kept
+    (w,) = log.warnings
+    assert "truncated" in w and "states 524 bytes and 22 objects" in w and "12 lost" in w
+    assert log.lost["frames_read"] == 10 and log.lost["objects_stated"] == 22
+    assert read_log(src).warnings == []  # the whole file: no warning
+
+
+def test_lapkit_blf_cut_to_half(synthetic, tmp_path, cli):
+    from lapkit.logs import write_can_log
+
+    full = write_can_log(tmp_path / "run.blf", synthetic.run)
+    stated_bytes, stated = blf_header(full)
+    assert stated == python_can_frames(full) == read_log(full).message_count
+    cut = tmp_path / "half.blf"
+    cut.write_bytes(full.read_bytes()[: stated_bytes // 2])
+    kept = python_can_frames(cut)
+    assert 0.3 * stated < kept < 0.6 * stated
+    log = read_log(cut)
+    assert log.message_count == kept
+    assert f"{stated - kept} lost" in log.warnings[0]
+    code, out, err = cli("info", cut, "--json")
+    assert code == 0, err
+    assert json.loads(out)["warnings"] == log.warnings
+    nothing = tmp_path / "nothing.blf"
+    nothing.write_bytes(full.read_bytes()[:200])  # header and a cut first container
+    code, _, err = cli("info", nothing)
+    assert code == 2 and err.count("\n") == 1
+    assert "truncated BLF, no frame readable" in err

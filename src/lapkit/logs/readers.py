@@ -338,19 +338,26 @@ def read_ncom_file(path: Path, progress: Progress | None = None) -> RawLog:
 
 
 def read_can_log(path: Path, progress: Progress | None = None) -> RawLog:
-    """python-can log file -> topic ``can`` with the columns of ``can_msgs/Frame``."""
+    """python-can log file -> topic ``can`` with the columns of ``can_msgs/Frame``.
+
+    BLF: the frames read are checked against the file header's byte and object counts; a file
+    cut short keeps the frames before the cut, with a warning and ``lost``."""
     import can
 
     size, digest = _hash(path)
     log = RawLog(path, "can-" + path.suffix.lower().lstrip("."), size, digest)
     suffix = path.suffix.lower()
+    t, ids, dlc, err, ext = [], [], [], [], []
+    data = bytearray()
+    reader = None
+    failure: Exception | None = None
     try:
         if suffix == ".asc":
             reader = can.ASCReader(str(path), relative_timestamp=False)
+        elif suffix == ".blf":
+            reader = can.BLFReader(str(path))
         else:
             reader = can.LogReader(str(path))
-        t, ids, dlc, err, ext = [], [], [], [], []
-        data = bytearray()
         with reader:
             for m in reader:
                 t.append(m.timestamp)
@@ -360,8 +367,16 @@ def read_can_log(path: Path, progress: Progress | None = None) -> RawLog:
                 ext.append(m.is_extended_id)
                 data += bytes(m.data[:8]).ljust(8, b"\0")
     except Exception as e:  # python-can raises ValueError/struct errors on bad lines
-        raise LogError(f"cannot read CAN log ({type(e).__name__}: {e})", source=path) from e
+        if not (isinstance(reader, can.BLFReader) and t):
+            raise LogError(f"cannot read CAN log ({type(e).__name__}: {e})", source=path) from e
+        failure = e
+    if isinstance(reader, can.BLFReader):
+        _check_blf(log, reader, len(t), failure)
     if not t:
+        if log.lost:
+            raise LogError(f"truncated BLF, no frame readable: its header states "
+                           f"{log.lost['bytes_stated']} bytes and {log.lost['objects_stated']} "
+                           f"objects, the file has {size} bytes", source=path)
         raise LogError("CAN log holds no frame", source=path)
     cols = {"id": np.asarray(ids, np.int64), "dlc": np.asarray(dlc, np.int64),
             "is_error": np.asarray(err, bool), "is_extended": np.asarray(ext, bool),
@@ -372,6 +387,30 @@ def read_can_log(path: Path, progress: Progress | None = None) -> RawLog:
     if progress is not None:
         progress(size, size)
     return log
+
+
+def _check_blf(log: RawLog, reader, frames: int, failure: Exception | None) -> None:
+    """Frames read against what the BLF header states (file size, object count)."""
+    stated_bytes, stated_objects = int(reader.file_size), int(reader.object_count)
+    log.stats["blf"] = {"header_file_bytes": stated_bytes, "header_objects": stated_objects,
+                        "file_bytes": log.size_bytes, "frames_read": frames}
+    why = f" ({type(failure).__name__}: {failure})" if failure is not None else ""
+    if stated_objects == 0 and frames:
+        log.warnings.append(f"{log.path}: BLF header was never completed (0 objects stated; "
+                            f"the recording was not closed?): {frames} frames read, "
+                            "completeness not checkable")
+    elif log.size_bytes < stated_bytes or failure is not None:
+        log.lost = {"frames_read": frames, "objects_stated": stated_objects,
+                    "bytes_stated": stated_bytes, "file_bytes": log.size_bytes,
+                    "reason": "truncated BLF" + why}
+        log.warnings.append(
+            f"{log.path}: truncated or damaged BLF{why}: its header states {stated_bytes} "
+            f"bytes and {stated_objects} objects, the file has {log.size_bytes} bytes; kept "
+            f"the {frames} frames before the damage ({max(stated_objects - frames, 0)} lost)")
+    elif frames < stated_objects:
+        log.warnings.append(f"{log.path}: BLF header states {stated_objects} objects, "
+                            f"{frames} CAN frames read (the rest: object types lapkit does "
+                            "not read, or damage)")
 
 
 #: suffix -> reader; folders are ROS 2 bags.
