@@ -13,6 +13,7 @@ import pytest
 from lapkit.ingest.session import Session
 from lapkit.replay import ReplaySettings, replay_session
 from lapkit.replay.session_replay import split_segments
+from tests._cli import run_main
 
 #: T1's braking zone and entry on the sample log (its first lap starts at the line)
 WINDOW = {"from_s_m": 250.0, "to_s_m": 400.0}
@@ -120,39 +121,17 @@ def test_cli_writes_four_files_and_refuses_bad_input(files, tmp_path):
     assert plans.groupby("solve").size().eq(21).all()  # 20 intervals, 21 nodes
     # again without --force: one line, exit 2, the files untouched
     before = out.stat().st_mtime_ns
-    code, err = _main("replay", session_path, "--reference", ref_path, "-o", out)
+    code, err = run_main("replay", session_path, "--reference", ref_path, "-o", out)
     assert code == 2 and err.count("\n") == 1
     assert "exists" in err and out.stat().st_mtime_ns == before
-    code, err = _main("replay", session_path, "--reference", ref_path, "-o", tmp_path / "r.json")
+    code, err = run_main("replay", session_path, "--reference", ref_path, "-o", tmp_path / "r.json")
     assert code == 2 and "must end in .parquet" in err
-    code, err = _main("replay", tmp_path / "nope.parquet", "--reference", ref_path, "-o",
+    code, err = run_main("replay", tmp_path / "nope.parquet", "--reference", ref_path, "-o",
                       tmp_path / "x.parquet")
     assert code == 2 and "no such session file" in err
-    code, err = _main("replay", session_path, "--reference", ref_path, "--lap", 7, "-o",
+    code, err = run_main("replay", session_path, "--reference", ref_path, "--lap", 7, "-o",
                       tmp_path / "x.parquet")
     assert code == 2 and "no lap 7" in err
-
-
-def _main(*args) -> tuple[int, str]:
-    """The console entry point in this process (the refusals come before any solve):
-    ``(exit code, stderr)``."""
-    import contextlib
-    import io
-
-    from lapkit.cli import main
-
-    err = io.StringIO()
-    argv = sys.argv
-    sys.argv = ["lapkit", *map(str, args)]
-    try:
-        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-            main()
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    finally:
-        sys.argv = argv
-    return code, err.getvalue()
 
 
 def test_cli_refuses_a_reference_of_another_track(files, tmp_path):
@@ -163,7 +142,7 @@ def test_cli_refuses_a_reference_of_another_track(files, tmp_path):
     meta = json.loads(ref_path.with_suffix(".json").read_text())
     meta["track"] = "monza"
     other.with_suffix(".json").write_text(json.dumps(meta))
-    code, err = _main("replay", session_path, "--reference", other, "-o",
+    code, err = run_main("replay", session_path, "--reference", other, "-o",
                       tmp_path / "x.parquet")
     assert code == 2
     assert "the reference is of track 'monza', the session of 'thunderhill_west'" in err

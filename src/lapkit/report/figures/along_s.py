@@ -11,7 +11,14 @@ from lapkit.report.channels import (
     time_delta_to_lap,
     time_delta_to_reference,
 )
-from lapkit.report.figures.style import REFERENCE_STYLE, FigureItem, new_figure, note, run_colour
+from lapkit.report.figures.style import (
+    REFERENCE_STYLE,
+    FigureItem,
+    legend,
+    new_figure,
+    note,
+    run_colour,
+)
 from lapkit.report.inputs import ReportRun
 
 WHEEL_STYLE = {"fl": ("C3", "-"), "fr": ("C1", "--"), "rl": ("C0", "-"), "rr": ("C2", "--")}
@@ -64,7 +71,7 @@ def inputs_along_s(run: ReportRun) -> FigureItem:
     a_eng.set_ylabel("engine torque [N m]")
     a_brk.set_ylabel("brake torque [N m] (≤ 0)")
     for ax in (a_steer, a_eng, a_brk):
-        ax.legend(loc="upper right", fontsize=8, ncols=3)
+        legend(ax, loc="upper right", fontsize=8, ncols=3)
     _finish((a_steer, a_eng, a_brk), run.session.track)
     return FigureItem(f"inputs-{run.label}", title,
                       "Logged actuator feedback from CAN along the track; dashed black: the "
@@ -94,8 +101,7 @@ def friction_along_s(runs: list[ReportRun]) -> FigureItem:
                 _line(ax, tab["s_m"].to_numpy(float), tab[f"true_mu_{axle}"].to_numpy(float),
                       color=c, lw=1.2, ls=":", label=f"true μ {run.label}")
         ax.set_ylabel(f"μ {axle}")
-        if ax.has_data():
-            ax.legend(loc="lower right", fontsize=8)
+        legend(ax, loc="lower right", fontsize=8)
     if not any_replay:
         for ax in axes[:, 0]:
             if not ax.has_data():
@@ -124,8 +130,8 @@ def states_along_s(runs: list[ReportRun], reference, track) -> FigureItem:
     ax_e = axes[-1, 0]
     ax_e.plot(track.s_m, track.width_left_m, color="0.4", lw=1.0, label="track edges")
     ax_e.plot(track.s_m, -track.width_right_m, color="0.4", lw=1.0)
-    axes[0, 0].legend(loc="lower right", fontsize=8, ncols=4)
-    ax_e.legend(loc="lower right", fontsize=8)
+    legend(axes[0, 0], loc="lower right", fontsize=8, ncols=4)
+    legend(ax_e, loc="lower right", fontsize=8)
     _finish(axes[:, 0], track)
     return FigureItem("states", "States against the reference",
                       "Speed, yaw rate, sideslip and lateral error of every session along the "
@@ -163,8 +169,7 @@ def time_delta_along_s(runs: list[ReportRun], reference) -> FigureItem:
                   alpha=1.0 if k >= 1 else 0.5, label=f"{run.label} lap {k}")
     ax.axhline(0.0, color="black", lw=0.8)
     ax.set_ylabel(f"Δt to {against} [s] (+ slower)" if against else "Δt [s]")
-    if ax.has_data():
-        ax.legend(loc="upper left", fontsize=8, ncols=2)
+    legend(ax, loc="upper left", fontsize=8, ncols=2)
     _finish([ax], runs[0].session.track)
     return FigureItem("delta", "Time delta along the track",
                       f"Time lost (+) or gained against {against or 'nothing'} since the start "

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from lapkit.report.channels import G_MPS2
-from lapkit.report.figures.style import FigureItem, new_figure, note, run_colour
+from lapkit.report.figures.style import FigureItem, legend, new_figure, note, run_colour
 from lapkit.report.inputs import ReportRun
 
 CIRCLES_G = (0.6, 0.8, 1.0)
@@ -58,7 +58,7 @@ def gg_diagram(runs: list[ReportRun], reference) -> FigureItem:
             extra.append((env, run_colour(i), f"μ̂·μ_lim {run.label}: {env:.2f} g"))
     _circles(ax, extra)
     ax.set_title("sessions (9 Hz filtered)")
-    ax.legend(loc="lower right", fontsize=8, markerscale=4)
+    legend(ax, loc="lower right", fontsize=8, markerscale=4)
     if reference is None:
         note(ax_ref, "no reference given")
     else:
@@ -69,7 +69,7 @@ def gg_diagram(runs: list[ReportRun], reference) -> FigureItem:
                        linewidths=0, rasterized=True, zorder=2, label="reference nodes")
         _circles(ax_ref, [(env, "black", f"μ·μ_lim: {env:.2f} g")])
         ax_ref.set_title(f"reference lap ({reference.lap_time_s:.2f} s)")
-        ax_ref.legend(loc="lower right", fontsize=8)
+        legend(ax_ref, loc="lower right", fontsize=8)
     return FigureItem("gg", "GG diagram",
                       "Longitudinal against lateral acceleration. Grey circles: 0.6, 0.8 and "
                       "1.0 g; dotted: the friction envelope μ̂·μ_lim the controller planned "

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from lapkit.replay.stats import PAPER
-from lapkit.report.figures.style import FigureItem, new_figure, run_colour
+from lapkit.report.figures.style import FigureItem, legend, new_figure, run_colour
 from lapkit.report.inputs import ReportRun
 from lapkit.report.tables import BUDGET_MS
 
@@ -46,7 +46,7 @@ def solve_times(runs: list[ReportRun]) -> FigureItem | None:
     a_it.set_ylabel("solves")
     a_it.grid(alpha=0.3)
     for ax in (a_hist, a_cdf, a_it):
-        ax.legend(fontsize=7, loc="best")
+        legend(ax, fontsize=7, loc="best")
     a_hist.set_title("solve time (clipped at the right edge)")
     a_cdf.set_title("cumulative distribution")
     a_it.set_title("iterations per solve")

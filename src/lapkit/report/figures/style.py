@@ -62,3 +62,10 @@ def note(ax, text: str) -> None:
             color="0.3", wrap=True)
     ax.set_xticks([])
     ax.set_yticks([])
+
+
+def legend(ax, **kw) -> None:
+    """A legend when the axis has labelled artists (none, silently, otherwise)."""
+    handles, _ = ax.get_legend_handles_labels()
+    if handles:
+        ax.legend(**kw)
