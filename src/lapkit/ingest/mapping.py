@@ -70,6 +70,11 @@ DEFAULT_MAPPING: dict[str, Any] = {
         "max_gap_s": 0.1,
         # CAN channels older than this many seconds are NaN (not held forever)
         "max_hold_s": 0.5,
+        # share of the distance driven more than 5 m outside the track's edges above which
+        # ingest warns, and share within them below which it fails (a log of another track;
+        # 0 accepts anything that comes near the track once, e.g. a skid-pad session)
+        "max_off_track_fraction": 0.1,
+        "min_on_track_fraction": 0.5,
     },
 }
 

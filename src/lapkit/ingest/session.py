@@ -404,12 +404,25 @@ def ingest(
     wl = trk.interp("width_left_m", s_ok) + TRACK_MARGIN_M
     wr = trk.interp("width_right_m", s_ok) + TRACK_MARGIN_M
     on = (e_ok <= wl) & (e_ok >= -wr)
+    where = ", ".join(str(p) for p in paths)
     if not on.any():
         raise InputError(f"the log never comes within {TRACK_MARGIN_M:g} m of the edges of "
                          f"track {trk.name!r} (closest approach to the centreline "
-                         f"{np.min(np.abs(e_ok)):.0f} m); wrong --track?",
-                         source=", ".join(str(p) for p in paths))
+                         f"{np.min(np.abs(e_ok)):.0f} m); wrong --track?", source=where)
     meta["on_track_fraction"] = float(on.mean())
+    meta.update(_on_track_distance(x, y, ok, on, e_ok))
+    frac, off_m = meta["on_track_distance_fraction"], meta["off_track_distance_m"]
+    what = (f"{100 * (1 - frac):.1f} % of the {meta['distance_driven_m']:.0f} m driven "
+            f"({off_m:.0f} m) is more than {TRACK_MARGIN_M:g} m outside the edges of track "
+            f"{trk.name!r} (up to {meta['max_abs_e_m']:.0f} m from its centreline)")
+    if frac < float(sess["min_on_track_fraction"]):
+        raise InputError(f"{what}: the log is not on this track (less than "
+                         f"{100 * float(sess['min_on_track_fraction']):g} % on it; wrong "
+                         "--track, or positions in another frame? To accept it: "
+                         "[session] min_on_track_fraction = 0 in a --mapping file)",
+                         source=where)
+    if 1 - frac > float(sess["max_off_track_fraction"]):
+        meta["warnings"].append(f"{where}: {what}")
     cols.update(s_m=s, e_m=e, dphi_rad=dphi)
     s_unw = lapmod.unwrap_s(s, trk.length_m)
     lap, dist = lapmod.lap_columns(s_unw, trk.length_m)
@@ -430,6 +443,20 @@ def ingest(
     meta["duration_s"] = float(grid[-1] - t0)
     meta["t0_unix_s"] = t0
     return Session(table=table, laps=laps, meta=meta, track=trk)
+
+
+def _on_track_distance(x: np.ndarray, y: np.ndarray, ok: np.ndarray, on: np.ndarray,
+                       e_ok: np.ndarray) -> dict[str, float]:
+    """How much of the distance driven (steps between consecutive valid grid points) ends
+    within the track's edges + margin: time standing in the paddock does not count."""
+    idx = np.nonzero(ok)[0]
+    step = np.hypot(np.diff(x[idx]), np.diff(y[idx]))
+    step[np.diff(idx) != 1] = 0.0  # not across navigation gaps
+    total = float(step.sum())
+    on_m = float(step[on[1:]].sum())
+    return {"distance_driven_m": total, "off_track_distance_m": total - on_m,
+            "on_track_distance_fraction": on_m / total if total > 0 else float(on.mean()),
+            "max_abs_e_m": float(np.max(np.abs(e_ok)))}
 
 
 def _runs(t: np.ndarray, flag: np.ndarray) -> list[dict[str, float]]:
