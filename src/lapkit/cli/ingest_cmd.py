@@ -48,6 +48,9 @@ def ingest(
     console.print(f"[bold]{table_path}[/]: {m['rows']} rows at {m['rate_hz']:g} Hz, "
                   f"{m['duration_s']:.1f} s, nav from {m['nav']['source']}, "
                   f"{len(session.laps)} complete lap(s); sidecar {sidecar}")
+    for sp in m.get("can", {}).get("sources", []):
+        console.print(f"  CAN {sp['source']}: {sp['frames']} frames, "
+                      f"{100 * sp['nav_cover_fraction']:.1f} % of the navigation's time span")
     for _, lap in session.laps.iterrows():
         console.print(f"  lap {int(lap['lap'])}: {lap['lap_time_s']:.3f} s")
     for w in m["warnings"]:

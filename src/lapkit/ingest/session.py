@@ -185,6 +185,7 @@ def _filter(values: np.ndarray, rate_hz: float, cutoff_hz: float) -> np.ndarray:
 def _can_series(logs: list[RawLog], mapping: dict[str, Any], db, meta: dict[str, Any]
                 ) -> dict[str, Series]:
     t_l, id_l, dlc_l, data_l, err_l = [], [], [], [], []
+    spans: list[dict[str, Any]] = []
     backwards = 0
     topics = mapping["can"]["topics"]
     for log in logs:
@@ -198,6 +199,10 @@ def _can_series(logs: list[RawLog], mapping: dict[str, Any], db, meta: dict[str,
             else:
                 t = td.log_time_ns * 1e-9
             backwards += int(np.count_nonzero(np.diff(t) < 0))
+            if t.size:
+                spans.append({"source": f"{log.path}" + (f" {name}" if name != "can" else ""),
+                              "frames": int(t.size), "from_unix_s": float(np.min(t)),
+                              "to_unix_s": float(np.max(t))})
             t_l.append(t)
             id_l.append(c["id"].astype(np.int64))
             dlc_l.append(c["dlc"].astype(np.int64))
@@ -212,7 +217,7 @@ def _can_series(logs: list[RawLog], mapping: dict[str, Any], db, meta: dict[str,
     known = sum(1 for m in db.messages if m.name in decoded)
     meta["can"] = {**stats.as_dict(), "time_backwards_steps": backwards,
                    "messages_decoded": sorted(decoded),
-                   "dbc_messages_seen": known}
+                   "dbc_messages_seen": known, "sources": spans}
     out: dict[str, Series] = {}
     discrete = set(mapping["can"].get("discrete", []))
     scale, offset = mapping["can"].get("scale", {}), mapping["can"].get("offset", {})
@@ -376,6 +381,11 @@ def ingest(
     # ---- required channels
     missing = [c for c in sess["required"]
                if c not in cols or not np.any(np.isfinite(cols[c]))]
+    apart = _time_overlap(meta.get("can", {}).get("sources", []), grid, meta["warnings"])
+    if apart is not None:
+        if missing or len(meta["can"]["sources"]) == 1:
+            raise InputError(apart, source=", ".join(str(p) for p in paths))
+        meta["warnings"].append(apart)
     if missing:
         decoded = ", ".join(meta.get("can", {}).get("messages_decoded", [])) or "none"
         raise InputError(f"required channels missing: {', '.join(missing)}; topics found: "
@@ -443,6 +453,39 @@ def ingest(
     meta["duration_s"] = float(grid[-1] - t0)
     meta["t0_unix_s"] = t0
     return Session(table=table, laps=laps, meta=meta, track=trk)
+
+
+#: a CAN source leaving more than this much of the navigation's time span uncovered (s) is a
+#: warning (a logger started a moment late is not)
+MAX_CAN_UNCOVERED_S = 1.0
+
+
+def _time_overlap(spans: list[dict[str, Any]], grid: np.ndarray, warnings: list[str]
+                  ) -> str | None:
+    """Each CAN source's time span against the navigation's (``grid``), written into the
+    spans; a warning for a source that covers part of it (with the offset of its start and
+    end); the message for the first source that does not overlap it at all, else None."""
+    nav_a, nav_b = float(grid[0]), float(grid[-1])
+    span = max(nav_b - nav_a, 1e-9)
+    apart = None
+    for sp in spans:
+        a, b = sp["from_unix_s"], sp["to_unix_s"]
+        overlap = max(0.0, min(b, nav_b) - max(a, nav_a))
+        sp.update(overlap_s=overlap, nav_cover_fraction=overlap / span,
+                  start_offset_s=a - nav_a, end_offset_s=b - nav_b)
+        da, db_ = a - nav_a, b - nav_b
+        shift = (f"; its clock looks {da:+.2f} s off (both ends shifted alike)"
+                 if abs(da - db_) < max(0.5, 0.02 * span) and abs(da) > 0.1 else "")
+        where = (f"CAN {da:+.2f} s from the navigation's start, {db_:+.2f} s from its end, "
+                 f"navigation {nav_a:.3f}–{nav_b:.3f} UNIX s")
+        if overlap <= 0.0 and apart is None:
+            apart = (f"CAN log {sp['source']} does not overlap the navigation in time ({where})"
+                     f"{shift}; give the logs of one session (or fix the logger's clock)")
+        elif span - overlap > MAX_CAN_UNCOVERED_S:
+            warnings.append(f"{sp['source']}: CAN frames cover {100 * overlap / span:.1f} % of "
+                            f"the navigation's {span:.1f} s ({where}){shift}; CAN columns "
+                            "are NaN outside it")
+    return apart
 
 
 def _on_track_distance(x: np.ndarray, y: np.ndarray, ok: np.ndarray, on: np.ndarray,
