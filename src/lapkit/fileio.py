@@ -21,6 +21,17 @@ def check_writable(path: Path, *, force: bool) -> None:
         raise OutputExistsError(f"{path}: exists; pass --force to overwrite")
 
 
+def refuse_inputs(outputs, inputs) -> None:
+    """Refuse, even with ``--force``, an output that would overwrite one of the inputs."""
+    from lapkit.errors import InputError
+
+    given = {Path(p).resolve(): Path(p) for p in inputs if p is not None}
+    for out in outputs:
+        if Path(out).resolve() in given:
+            raise InputError("would overwrite an input of this command; choose another "
+                             "output name", source=out)
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path, *, force: bool = False) -> Iterator[Path]:
     """Yield a temporary path in the target's directory; rename it onto ``path`` on success.

@@ -12,6 +12,7 @@ import pytest
 
 from lapkit.ingest.session import Session
 from lapkit.replay import ReplaySettings, replay_session
+from lapkit.replay.output import output_paths
 from lapkit.replay.session_replay import split_segments
 from tests._cli import run_main
 
@@ -126,6 +127,12 @@ def test_cli_writes_four_files_and_refuses_bad_input(files, tmp_path):
     assert "exists" in err and out.stat().st_mtime_ns == before
     code, err = run_main("replay", session_path, "--reference", ref_path, "-o", tmp_path / "r.json")
     assert code == 2 and "must end in .parquet" in err
+    # a replay named after its session keeps the session's sidecar, and never overwrites it
+    named = session_path.with_name(f"{session_path.stem}.replay.parquet")
+    assert output_paths(named)["meta"].name == f"{session_path.stem}.replay.json"
+    code, err = run_main("replay", session_path, "--reference", ref_path, "-o", session_path,
+                         "--force")
+    assert code == 2 and "would overwrite an input" in err
     code, err = run_main("replay", tmp_path / "nope.parquet", "--reference", ref_path, "-o",
                       tmp_path / "x.parquet")
     assert code == 2 and "no such session file" in err

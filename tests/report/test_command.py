@@ -8,15 +8,16 @@ import shutil
 import pytest
 
 from lapkit.ingest.session import Session
+from lapkit.replay.output import output_paths
 from tests._cli import run_main
 
 
 def _copy_replay(src, dst_dir, name="other"):
     """The four files of a replay under a new name."""
-    for suffix in (".parquet", ".ukf.parquet", ".plans.parquet", ".json"):
-        shutil.copy(src.with_suffix("").with_suffix(suffix) if suffix != ".parquet" else src,
-                    dst_dir / f"{name}{suffix}")
-    return dst_dir / f"{name}.parquet"
+    target = dst_dir / f"{name}.parquet"
+    for key, path in output_paths(src).items():
+        shutil.copy(path, output_paths(target)[key])
+    return target
 
 
 def test_writes_html_and_pdf_and_refuses_to_overwrite(report_inputs, tmp_path):

@@ -38,6 +38,7 @@ def replay(
     """Replay a log: what lapkit's NMPC and UKF would have done at every instant."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
+    from lapkit.fileio import refuse_inputs
     from lapkit.ingest.session import Session
     from lapkit.reference import Reference
     from lapkit.replay import ReplaySettings, replay_session, write_replay
@@ -46,7 +47,9 @@ def replay(
 
     settings = ReplaySettings(config=config, rate_hz=rate_hz, ukf=ukf, mu_init=mu_init,
                               mu_limit=mu_limit, lap=lap, from_s_m=from_s, to_s_m=to_s)
-    check_outputs(output, force=force)
+    outputs = check_outputs(output, force=force)
+    refuse_inputs(outputs.values(), [session, session.with_suffix(".json"), reference,
+                                     reference.with_suffix(".json")])
     sess = Session.load(session)
     ref = Reference.load(reference)
     vehicle_spec = vehicle or ref.metadata.get("vehicle") or "lc500"

@@ -21,9 +21,10 @@ def output_paths(path: str | Path) -> dict[str, Path]:
     if target.suffix != ".parquet":
         raise InputError("the replay output must end in .parquet (its sidecars are named "
                          "after it)", source=target)
-    stem = target.with_suffix("")
-    return {"solves": target, "plans": stem.with_suffix(".plans.parquet"),
-            "ukf": stem.with_suffix(".ukf.parquet"), "meta": stem.with_suffix(".json")}
+    stem = target.name[: -len(".parquet")]  # all of it: "a.replay" keeps its ".replay"
+    return {"solves": target, "plans": target.with_name(f"{stem}.plans.parquet"),
+            "ukf": target.with_name(f"{stem}.ukf.parquet"),
+            "meta": target.with_name(f"{stem}.json")}
 
 
 def check_outputs(path: str | Path, *, force: bool) -> dict[str, Path]:
