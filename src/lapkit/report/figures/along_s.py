@@ -21,6 +21,7 @@ from lapkit.report.figures.style import (
 )
 from lapkit.report.inputs import ReportRun
 
+LAP_STYLES = (":", "-", "--", "-.")  #: by lap number (lap 0: before the first line)
 WHEEL_STYLE = {"fl": ("C3", "-"), "fr": ("C1", "--"), "rl": ("C0", "-"), "rr": ("C2", "--")}
 
 
@@ -166,7 +167,8 @@ def time_delta_along_s(runs: list[ReportRun], reference) -> FigureItem:
             else:
                 continue
             _line(ax, tab["s_m"].to_numpy(float)[rows], dt, color=run_colour(i), lw=1.0,
-                  alpha=1.0 if k >= 1 else 0.5, label=f"{run.label} lap {k}")
+                  ls=LAP_STYLES[k % len(LAP_STYLES)], alpha=1.0 if k >= 1 else 0.5,
+                  label=f"{run.label} lap {k}")
     ax.axhline(0.0, color="black", lw=0.8)
     ax.set_ylabel(f"Δt to {against} [s] (+ slower)" if against else "Δt [s]")
     legend(ax, loc="upper left", fontsize=8, ncols=2)
