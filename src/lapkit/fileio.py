@@ -46,6 +46,9 @@ def atomic_path(path: str | Path, *, force: bool = False) -> Iterator[Path]:
                                     dir=target.parent)
     os.close(fd)
     tmp = Path(tmp_name)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would make every output private
     try:
         yield tmp
         os.replace(tmp, target)

@@ -54,7 +54,8 @@ def _inputs(runs: list[ReportRun], reference_path: Path | None) -> list[tuple[st
             st = rep.meta.get("settings", {})
             rows.append((f"replay {run.label} · {rep.label}",
                          f"{rep.path.name}: μ_lim {st.get('mu_limit')}, UKF "
-                         f"{'on' if st.get('ukf') else 'off'}, μ init {st.get('mu_init')}"))
+                         f"{'on' if st.get('ukf') else 'off'}, μ init "
+                         f"{st.get('mu_init') or 'the vehicle’s'}"))
     if reference_path is not None:
         rows.append(("reference", Path(reference_path).name))
     return rows
