@@ -19,9 +19,14 @@ for everything else. Raw NCOM files appear as topic ``ncom`` and CAN log files a
 from __future__ import annotations
 
 import contextlib
+import gzip
 import hashlib
 import io
 import json
+import os
+import re
+import shutil
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -254,8 +259,21 @@ def read_rosbag(path: Path, progress: Progress | None = None) -> RawLog:
     size, digest = _hash(path)
     fmt = "ros2bag" if path.is_dir() else "ros1bag"
     log = RawLog(path, fmt, size, digest)
-    got = _read_bag(_open_bag([path], path), size, progress)
+    stack = contextlib.ExitStack()
+    source = path
+    if path.is_file() and path.suffix.lower() != ".bag":  # rosbags goes by the suffix
+        source = Path(stack.enter_context(tempfile.TemporaryDirectory())) / f"{path.stem}.bag"
+        try:
+            os.symlink(path.resolve(), source)
+        except OSError:
+            shutil.copyfile(path, source)
+    try:
+        got = _read_bag(_open_bag([source], path), size, progress)
+    except BaseException:
+        stack.close()
+        raise
     readers = [got.reader]
+    stack.callback(lambda: [r.close() for r in readers])
     try:
         expected = got.expected
         if path.is_dir() and got.n < expected and got.error is None:
@@ -305,8 +323,7 @@ def read_rosbag(path: Path, progress: Progress | None = None) -> RawLog:
             except Exception as err:  # rosbags raises several types on bad data
                 _undecodable(log, topic, err, "messages not decodable")
     finally:
-        for r in readers:
-            r.close()
+        stack.close()
     if progress is not None:
         progress(size, size)
     return log
@@ -337,49 +354,173 @@ def read_ncom_file(path: Path, progress: Progress | None = None) -> RawLog:
     return log
 
 
+#: the CAN log formats lapkit reads, by content: python-can's readers, cantools' candump
+#: parser for candump's own console formats (``candump -ta``)
+CAN_FORMATS = {
+    "blf": "Vector BLF", "asc": "Vector ASC", "candump": "candump -L log",
+    "candump-ta": "candump -ta (absolute time)", "trc": "PEAK TRC",
+}
+_CANDUMP_L = re.compile(r"^\(\d+(\.\d+)?\)\s+\S+\s+[0-9A-Fa-f]+#")
+_CANDUMP_TA = re.compile(r"^\(\s*[0-9][0-9 :.\-]*\)\s+\S+\s+[0-9A-Fa-f]+\s+\[\d+\]")
+_CANDUMP_PLAIN = re.compile(r"^\S+\s+[0-9A-Fa-f]+\s+\[\d+\]")
+_ASC_HEAD = re.compile(r"^(date |base (hex|dec)|internal events|begin triggerblock|no internal|//)",
+                       re.IGNORECASE)
+_CANDUMP_HINT = ("candump -L log lines '(1700000000.001000) can0 123#DEADBEEF' or candump -ta "
+                 "lines '(1700000000.001000)  can0  123   [4]  DE AD BE EF'")
+
+
+def _open_maybe_gzip(path: Path, mode: str):
+    with open(path, "rb") as f:
+        gz = f.read(2) == b"\x1f\x8b"
+    if gz:
+        return gzip.open(path, mode) if "b" in mode else gzip.open(path, mode, errors="replace")
+    return open(path, mode) if "b" in mode else open(path, mode, errors="replace")
+
+
+def can_format(path: Path) -> str | None:
+    """The CAN log format of ``path`` by its content (gzip-compressed or not), else None.
+    A candump without timestamps raises (nothing to align it with)."""
+    try:
+        with _open_maybe_gzip(path, "rb") as f:
+            head = f.read(8192)
+    except (OSError, EOFError) as err:  # a cut gzip stream
+        raise LogError(f"cannot read ({type(err).__name__}: {err})", source=path) from err
+    if head[:4] == b"LOGG":
+        return "blf"
+    if b"\0" in head:
+        return None
+    for no, raw in enumerate(head.decode("latin-1").splitlines(), 1):
+        line = raw.strip()
+        if not line:
+            continue
+        if line.startswith((";$FILEVERSION", ";##")):
+            return "trc"
+        if _ASC_HEAD.match(line):
+            return "asc"
+        if _CANDUMP_L.match(line):
+            return "candump"
+        if _CANDUMP_TA.match(line):
+            return "candump-ta"
+        if _CANDUMP_PLAIN.match(line):
+            raise LogError(f"line {no}: candump output without timestamps ({line[:60]!r}); "
+                           "lapkit needs absolute times: record with `candump -L` (a log "
+                           "file) or `candump -ta`", source=path)
+        return None
+    return None
+
+
+def _first_bad_candump_line(path: Path) -> str:
+    with _open_maybe_gzip(path, "rt") as f:
+        for no, raw in enumerate(f, 1):
+            line = raw.strip()
+            if line and not _CANDUMP_L.match(line):
+                return f"line {no} ({line[:60]!r})"
+    return "a line"
+
+
+def _candump_ta(path: Path) -> tuple[list[Any], list[int]]:
+    """Frames of candump's console format with absolute times, through cantools' parser, and
+    the numbers of the lines that are not frames."""
+    import can
+    from cantools.logreader import Parser, TimestampFormat
+
+    frames, bad = [], []
+    with _open_maybe_gzip(path, "rt") as f:
+        for no, (line, frame) in enumerate(Parser(f).iterlines(keep_unknowns=True), 1):
+            if frame is None:
+                if line.strip():
+                    bad.append(no)
+                continue
+            if frame.timestamp_format != TimestampFormat.ABSOLUTE:
+                raise LogError(f"line {no}: relative candump timestamps ({line.strip()[:60]!r}); "
+                               "lapkit needs absolute times: record with `candump -ta` or "
+                               "`candump -L`", source=path)
+            frames.append(can.Message(timestamp=frame.timestamp.timestamp(),
+                                      arbitration_id=frame.frame_id,
+                                      is_extended_id=frame.is_extended_frame,
+                                      is_remote_frame=frame.is_remote_frame, data=frame.data))
+    return frames, bad
+
+
+def _can_reader(path: Path, fmt: str):
+    import can
+
+    if fmt == "blf":
+        return can.BLFReader(_open_maybe_gzip(path, "rb"))
+    if fmt == "asc":
+        return can.ASCReader(_open_maybe_gzip(path, "rt"), relative_timestamp=False)
+    if fmt == "trc":
+        return can.TRCReader(_open_maybe_gzip(path, "rt"))
+    if fmt == "candump":
+        return can.CanutilsLogReader(_open_maybe_gzip(path, "rt"))
+    return None
+
+
 def read_can_log(path: Path, progress: Progress | None = None) -> RawLog:
-    """python-can log file -> topic ``can`` with the columns of ``can_msgs/Frame``.
+    """CAN log file (format by content: :data:`CAN_FORMATS`, plain or gzip-compressed) ->
+    topic ``can`` with the columns of ``can_msgs/Frame``.
 
     BLF: the frames read are checked against the file header's byte and object counts; a file
     cut short keeps the frames before the cut, with a warning and ``lost``."""
     import can
 
     size, digest = _hash(path)
-    log = RawLog(path, "can-" + path.suffix.lower().lstrip("."), size, digest)
-    suffix = path.suffix.lower()
-    t, ids, dlc, err, ext = [], [], [], [], []
+    fmt = can_format(path)
+    if fmt is None:
+        raise LogError("not a CAN log lapkit reads (" + ", ".join(CAN_FORMATS.values()) + "; "
+                       "plain or .gz)", source=path)
+    log = RawLog(path, "can-" + fmt, size, digest)
+    named = {".asc": ("asc",), ".blf": ("blf",), ".trc": ("trc",),
+             ".log": ("candump", "candump-ta")}.get(_suffix(path))
+    if named is not None and fmt not in named:
+        log.warnings.append(f"{path}: named {_suffix(path)} but its content is "
+                            f"{CAN_FORMATS[fmt]}; read as such")
+    t, ids, dlc, err, ext, rtr = [], [], [], [], [], []
     data = bytearray()
     reader = None
     failure: Exception | None = None
+    skipped: list[int] = []
     try:
-        if suffix == ".asc":
-            reader = can.ASCReader(str(path), relative_timestamp=False)
-        elif suffix == ".blf":
-            reader = can.BLFReader(str(path))
+        reader = _can_reader(path, fmt)
+        if reader is None:
+            frames, skipped = _candump_ta(path)
         else:
-            reader = can.LogReader(str(path))
-        with reader:
-            for m in reader:
-                t.append(m.timestamp)
-                ids.append(m.arbitration_id)
-                dlc.append(len(m.data))
-                err.append(m.is_error_frame)
-                ext.append(m.is_extended_id)
-                data += bytes(m.data[:8]).ljust(8, b"\0")
+            frames = reader
+        for m in frames:
+            t.append(m.timestamp)
+            ids.append(m.arbitration_id)
+            dlc.append(len(m.data))
+            err.append(m.is_error_frame)
+            ext.append(m.is_extended_id)
+            rtr.append(m.is_remote_frame)
+            data += bytes(m.data[:8]).ljust(8, b"\0")
+    except LogError:
+        raise
     except Exception as e:  # python-can raises ValueError/struct errors on bad lines
         if not (isinstance(reader, can.BLFReader) and t):
-            raise LogError(f"cannot read CAN log ({type(e).__name__}: {e})", source=path) from e
+            where = (f" at {_first_bad_candump_line(path)}; expected {_CANDUMP_HINT}"
+                     if fmt == "candump" else "")
+            raise LogError(f"cannot read {CAN_FORMATS[fmt]}{where} ({type(e).__name__}: {e})",
+                           source=path) from e
         failure = e
+    finally:
+        if reader is not None:
+            reader.stop()
+    if skipped:
+        log.stats["unparsed_lines"] = len(skipped)
+        log.warnings.append(f"{path}: {len(skipped)} lines are not candump frames, skipped "
+                            f"(first: line {skipped[0]})")
     if isinstance(reader, can.BLFReader):
-        _check_blf(log, reader, len(t), failure)
+        _check_blf(log, reader, len(t), failure, gzipped=isinstance(reader.file, gzip.GzipFile))
     if not t:
         if log.lost:
             raise LogError(f"truncated BLF, no frame readable: its header states "
                            f"{log.lost['bytes_stated']} bytes and {log.lost['objects_stated']} "
                            f"objects, the file has {size} bytes", source=path)
-        raise LogError("CAN log holds no frame", source=path)
+        raise LogError(f"{CAN_FORMATS[fmt]} holds no frame", source=path)
     cols = {"id": np.asarray(ids, np.int64), "dlc": np.asarray(dlc, np.int64),
             "is_error": np.asarray(err, bool), "is_extended": np.asarray(ext, bool),
+            "is_rtr": np.asarray(rtr, bool),
             "data": np.frombuffer(bytes(data), np.uint8).reshape(-1, 8)}
     log.topics["can"] = TopicData("can", md.CAN_FRAME,
                                   np.round(np.asarray(t) * 1e9).astype(np.int64), cols,
@@ -389,17 +530,19 @@ def read_can_log(path: Path, progress: Progress | None = None) -> RawLog:
     return log
 
 
-def _check_blf(log: RawLog, reader, frames: int, failure: Exception | None) -> None:
+def _check_blf(log: RawLog, reader, frames: int, failure: Exception | None, *,
+               gzipped: bool = False) -> None:
     """Frames read against what the BLF header states (file size, object count)."""
     stated_bytes, stated_objects = int(reader.file_size), int(reader.object_count)
     log.stats["blf"] = {"header_file_bytes": stated_bytes, "header_objects": stated_objects,
                         "file_bytes": log.size_bytes, "frames_read": frames}
+    actual = stated_bytes if gzipped else log.size_bytes  # compressed: size not comparable
     why = f" ({type(failure).__name__}: {failure})" if failure is not None else ""
     if stated_objects == 0 and frames:
         log.warnings.append(f"{log.path}: BLF header was never completed (0 objects stated; "
                             f"the recording was not closed?): {frames} frames read, "
                             "completeness not checkable")
-    elif log.size_bytes < stated_bytes or failure is not None:
+    elif actual < stated_bytes or failure is not None:
         log.lost = {"frames_read": frames, "objects_stated": stated_objects,
                     "bytes_stated": stated_bytes, "file_bytes": log.size_bytes,
                     "reason": "truncated BLF" + why}
@@ -413,33 +556,52 @@ def _check_blf(log: RawLog, reader, frames: int, failure: Exception | None) -> N
                             "not read, or damage)")
 
 
-#: suffix -> reader; folders are ROS 2 bags.
+#: suffix -> reader, for files whose content names no format; folders are ROS 2 bags.
 READERS: dict[str, Callable[[Path, Progress | None], RawLog]] = {
     ".mcap": read_mcap, ".bag": read_rosbag, ".ncom": read_ncom_file,
-    ".log": read_can_log, ".asc": read_can_log, ".blf": read_can_log,
+    ".log": read_can_log, ".asc": read_can_log, ".blf": read_can_log, ".trc": read_can_log,
 }
+_NAMES = {read_mcap: "MCAP", read_rosbag: "ROS 1 bag", read_ncom_file: "NCOM",
+          read_can_log: "CAN log"}
 
 
-def sniff(path: Path) -> Callable[[Path, Progress | None], RawLog]:
-    """The reader for ``path``: folders are ROS 2 bags, else by suffix, else by content."""
-    if path.is_dir():
-        if not (path / "metadata.yaml").exists():
-            raise LogError("folder is not a ROS 2 bag (no metadata.yaml)", source=path)
-        return read_rosbag
-    if path.suffix.lower() in READERS:
-        return READERS[path.suffix.lower()]
+def _by_content(path: Path) -> Callable[[Path, Progress | None], RawLog] | None:
     with open(path, "rb") as f:
-        head = f.read(16)
+        head = f.read(72 * 4)
     if head.startswith(MCAP_MAGIC):
         return read_mcap
     if head.startswith(ROS1_MAGIC):
         return read_rosbag
     if head[:1] == b"\xe7":
-        return read_ncom_file
-    if head[:1] == b"(":
+        from lapkit.logs import ncom
+
+        if ncom.find_packets(head)[1].packets:
+            return read_ncom_file
+    if can_format(path) is not None:
         return read_can_log
-    raise LogError("unknown log format (suffixes: " + ", ".join(READERS) +
-                   ", or a ROS 2 bag folder)", source=path)
+    return None
+
+
+def _suffix(path: Path) -> str:
+    suffixes = [x.lower() for x in path.suffixes[-2:]]
+    return suffixes[0] if len(suffixes) == 2 and suffixes[1] == ".gz" else path.suffix.lower()
+
+
+def sniff(path: Path) -> Callable[[Path, Progress | None], RawLog]:
+    """The reader for ``path``: folders are ROS 2 bags, files by content (MCAP magic,
+    ``#ROSBAG V2.0``, a valid NCOM packet, a CAN log format), else by suffix."""
+    if path.is_dir():
+        if not (path / "metadata.yaml").exists():
+            raise LogError("folder is not a ROS 2 bag (no metadata.yaml)", source=path)
+        return read_rosbag
+    if path.stat().st_size == 0:
+        raise LogError("empty file (0 bytes)", source=path)
+    reader = _by_content(path) or READERS.get(_suffix(path))
+    if reader is None:
+        raise LogError("unknown log format: the content is none of MCAP, ROS 1 bag, NCOM, "
+                       + ", ".join(CAN_FORMATS.values()) + " (nor a ROS 2 bag folder)",
+                       source=path)
+    return reader
 
 
 def read_log(path: str | Path, progress: Progress | None = None) -> RawLog:
@@ -447,4 +609,10 @@ def read_log(path: str | Path, progress: Progress | None = None) -> RawLog:
     p = Path(path)
     if not p.exists():
         raise LogError("no such file or folder", source=p)
-    return sniff(p)(p, progress)
+    reader = sniff(p)
+    log = reader(p, progress)
+    named = READERS.get(_suffix(p))
+    if p.is_file() and named is not None and named is not reader:
+        log.warnings.insert(0, f"{p}: named {_suffix(p)} but its content is "
+                               f"{_NAMES[reader]} ({log.format}); read as such")
+    return log
