@@ -90,3 +90,40 @@ def test_a_failure_while_writing_leaves_nothing(report_inputs, tmp_path, monkeyp
     with pytest.raises(RuntimeError, match="disk full"):
         run_main("report", sample, "-o", tmp_path / "r.html", "--pdf")
     assert list(tmp_path.iterdir()) == []  # neither the page nor a temporary file
+
+
+def test_a_calibration_sidecar_adds_its_table_and_figures(report_inputs, tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    sample, _, _, _ = report_inputs
+    fig = Figure(figsize=(4, 3))
+    fig.subplots().plot([0, 1], [0, 1])
+    fig.savefig(tmp_path / "car.pitch_fit.png")
+    sidecar = tmp_path / "car.calibration.json"
+    sidecar.write_text(json.dumps({
+        "base": "lc500",
+        "parameters": {"load_transfer_k": {
+            "value": 3.07, "unit": "1/s", "interval_95": [2.91, 3.22], "residual_rms": 4e-4,
+            "prior": 3.01, "samples": 1200,
+            "segments": [{"session": "a", "t_from_s": 1.0, "t_to_s": 9.0}]}},
+        "figures": [{"file": "car.pitch_fit.png", "title": "pitch response fit"}]}))
+    out = tmp_path / "cal.html"
+    code, err = run_main("report", sample, "--calibration", sidecar, "-o", out)
+    assert code == 0, err
+    page = out.read_text(encoding="utf-8")
+    assert '<table id="table-calibration">' in page
+    row = page[page.index("<td>load_transfer_k</td>"):].split("</tr>")[0]
+    assert [c.split("</td>")[0] for c in row.split("<td>")[1:9]] == [
+        "load_transfer_k", "3.07", "1/s", "2.91", "3.22", "3.01", "0.0004", "1200"]
+    assert "Calibration: pitch response fit" in page
+    (tmp_path / "car.pitch_fit.png").unlink()
+    code, err = run_main("report", sample, "--calibration", sidecar, "-o", tmp_path / "x.html")
+    assert code == 2 and err.count("\n") == 1
+    assert "fit figure car.pitch_fit.png not found beside it" in err
+    sidecar.write_text("{}")
+    code, err = run_main("report", sample, "--calibration", sidecar, "-o", tmp_path / "x.html")
+    assert code == 2 and "not a lapkit calibration sidecar" in err
+    assert not (tmp_path / "x.html").exists()
