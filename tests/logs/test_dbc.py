@@ -74,3 +74,48 @@ def test_lapkit_dbc_frames_and_units():
     assert ids["LAPKIT_STEER_CMD"] == (0x100, 10) and ids["LAPKIT_WHEEL_SPEEDS"] == (0x201, 20)
     units = {s.unit for m in db.messages for s in m.signals}
     assert units <= {"rad", "rad/s", "N.m", "", None}
+
+
+def test_remote_error_and_extended_frames_are_not_decoded_as_dbc_messages():
+    db = load_dbc()
+    msg = db.get_message_by_name("LAPKIT_STEER_CMD")  # 0x100, a standard (11-bit) id
+    assert not msg.is_extended_frame
+    data = np.tile(np.frombuffer(msg.encode({"ROADWHEEL_ANGLE_CMD": 0.1,
+                                             "ROADWHEEL_RATE_CMD": 0.0, "STEER_CMD_COUNTER": 1,
+                                             "STEER_CMD_ENABLE": 1}), np.uint8), (4, 1))
+    # a data frame, a remote frame (same id), an error frame, the id as a 29-bit extended id
+    out, stats = BatchDecoder(db).decode(
+        np.arange(4.0), np.full(4, 0x100), np.full(4, 8), data,
+        is_error=np.array([False, False, True, False]),
+        is_remote=np.array([False, True, False, False]),
+        is_extended=np.array([False, False, False, True]))
+    assert out["LAPKIT_STEER_CMD"]["t_s"].tolist() == [0.0]
+    assert out["LAPKIT_STEER_CMD"]["ROADWHEEL_ANGLE_CMD"][0] == pytest.approx(0.1)
+    assert stats.error_frames == 1 and stats.remote_frames == {0x100: 1}
+    assert stats.unknown_ids == {0x100: 1}  # 0x100x is not in the DBC
+    assert stats.decoded == 1
+
+
+def test_info_keeps_remote_and_error_frames_apart(cli):
+    """python-can's logfile.asc: remote frames on 0x100/0x200 (ids of lapkit's DBC), error
+    frames, extended ids; counted from the file's text."""
+    import json
+    import re
+    from pathlib import Path
+
+    asc = Path(__file__).resolve().parents[1] / "data" / "foreign" / "python-can" / "logfile.asc"
+    text = asc.read_text()
+    remote = re.findall(r"^\s*[\d.]+ \d+ ([0-9A-F]+) +Tx r\b", text, re.M)
+    errors = len(re.findall(r"ErrorFrame", text))
+    assert remote == ["100", "200", "300"] and errors == 4
+    code, out, err = cli("info", asc, "--json")
+    assert code == 0, err
+    data = json.loads(out)
+    assert data["can_error_frames"] == errors
+    assert {r["id"] for r in data["can_remote_frames"]} >= {"0x100", "0x200", "0x300"}
+    ids = {c["id"] for c in data["can_ids"]}
+    assert "0x0" not in ids and "0x100" not in ids and "0x200" not in ids
+    assert data["can_ids_known"] == 0  # none of its data frames is in lapkit's DBC
+    assert "0x18ebff00x" in ids  # extended, as the file writes it
+    assert sum(c["count"] for c in data["can_ids"]) + errors + sum(
+        r["count"] for r in data["can_remote_frames"]) == data["messages"]

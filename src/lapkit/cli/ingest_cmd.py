@@ -86,5 +86,10 @@ def info(
                       f"DBC ({data['dbc']})")
         for c in data["can_ids"]:
             console.print(f"  {c['id']:>6} {c['count']:>8}  {c['dbc_message'] or '(unknown)'}")
+    if data["can_remote_frames"]:
+        console.print("CAN remote frames (no data): " + ", ".join(
+            f"{c['id']} ×{c['count']}" for c in data["can_remote_frames"]))
+    if data["can_error_frames"]:
+        console.print(f"CAN error frames: {data['can_error_frames']}")
     for w in data["warnings"]:
         console.print(f"[yellow]warning:[/] {w}")

@@ -184,7 +184,7 @@ def _filter(values: np.ndarray, rate_hz: float, cutoff_hz: float) -> np.ndarray:
 
 def _can_series(logs: list[RawLog], mapping: dict[str, Any], db, meta: dict[str, Any]
                 ) -> dict[str, Series]:
-    t_l, id_l, dlc_l, data_l, err_l = [], [], [], [], []
+    t_l, id_l, dlc_l, data_l, err_l, rtr_l, ext_l = [], [], [], [], [], [], []
     spans: list[dict[str, Any]] = []
     backwards = 0
     topics = mapping["can"]["topics"]
@@ -208,12 +208,16 @@ def _can_series(logs: list[RawLog], mapping: dict[str, Any], db, meta: dict[str,
             dlc_l.append(c["dlc"].astype(np.int64))
             data_l.append(c["data"].reshape(-1, 8))
             err_l.append(c.get("is_error", np.zeros(t.size, bool)).astype(bool))
+            rtr_l.append(c.get("is_rtr", np.zeros(t.size, bool)).astype(bool))
+            ext_l.append(c.get("is_extended", c["id"] > 0x7FF).astype(bool))
     if not t_l:
         meta["can"] = {"frames": 0}
         return {}
     decoded, stats = BatchDecoder(db).decode(np.concatenate(t_l), np.concatenate(id_l),
                                              np.concatenate(dlc_l), np.concatenate(data_l),
-                                             is_error=np.concatenate(err_l))
+                                             is_error=np.concatenate(err_l),
+                                             is_remote=np.concatenate(rtr_l),
+                                             is_extended=np.concatenate(ext_l))
     known = sum(1 for m in db.messages if m.name in decoded)
     meta["can"] = {**stats.as_dict(), "time_backwards_steps": backwards,
                    "messages_decoded": sorted(decoded),

@@ -93,12 +93,14 @@ class CanDecodeStats:
     unknown_ids: dict[int, int] = field(default_factory=dict)
     short_frames: dict[int, int] = field(default_factory=dict)
     error_frames: int = 0
+    remote_frames: dict[int, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, object]:
         return {"frames": self.frames, "decoded": self.decoded,
                 "unknown_ids": {hex(k): v for k, v in sorted(self.unknown_ids.items())},
                 "short_frames": {hex(k): v for k, v in sorted(self.short_frames.items())},
-                "error_frames": self.error_frames}
+                "error_frames": self.error_frames,
+                "remote_frames": {hex(k): v for k, v in sorted(self.remote_frames.items())}}
 
 
 class BatchDecoder:
@@ -122,10 +124,14 @@ class BatchDecoder:
         data: NDArray[np.uint8],
         *,
         is_error: NDArray[np.bool_] | None = None,
+        is_remote: NDArray[np.bool_] | None = None,
+        is_extended: NDArray[np.bool_] | None = None,
     ) -> tuple[dict[str, dict[str, NDArray[np.float64]]], CanDecodeStats]:
         """Frames (time, id, dlc, data (N, 8)) -> ``{message name: {"t_s": .., signal: ..}}``.
 
-        Unknown ids and frames shorter than their DBC length are counted and skipped.
+        Error and remote frames are counted and skipped, as are unknown ids and frames shorter
+        than their DBC length. With ``is_extended``, a frame matches a DBC message only if
+        both use the same id format (11-bit standard / 29-bit extended).
         """
         stats = CanDecodeStats(frames=int(t_s.size))
         frame_id = np.asarray(frame_id, dtype=np.int64)
@@ -136,15 +142,24 @@ class BatchDecoder:
             err = np.asarray(is_error, dtype=bool)
             stats.error_frames = int(err.sum())
             keep &= ~err
+        if is_remote is not None:
+            rtr = np.asarray(is_remote, dtype=bool) & keep
+            ids_r, counts_r = np.unique(frame_id[rtr], return_counts=True)
+            stats.remote_frames = dict(zip(ids_r.tolist(), counts_r.tolist(), strict=True))
+            keep &= ~rtr
+        ext = (np.zeros(t_s.size, bool) if is_extended is None
+               else np.asarray(is_extended, dtype=bool))
         out: dict[str, dict[str, NDArray[np.float64]]] = {}
-        ids, inverse = np.unique(frame_id, return_inverse=True)
-        for k, fid in enumerate(ids.tolist()):
+        keys, inverse = np.unique(frame_id | (ext.astype(np.int64) << 32), return_inverse=True)
+        for k, key in enumerate(keys.tolist()):
             sel = (inverse == k) & keep
             if not sel.any():
                 continue
-            msg = self._by_num.get(fid)
+            fid, fext = key & 0xFFFFFFFF, bool(key >> 32)
+            msg = (self._by_num.get(fid) if is_extended is None
+                   else self._by_id.get((fid, fext)))
             if msg is None:
-                stats.unknown_ids[fid] = int(sel.sum())
+                stats.unknown_ids[fid] = stats.unknown_ids.get(fid, 0) + int(sel.sum())
                 continue
             short = sel & (dlc < msg.length)
             if short.any():
