@@ -91,23 +91,30 @@ def test_driver_topics_at_oxts_rates_are_not_dropouts(written, synthetic, track,
         assert np.max(np.abs(tb[col].to_numpy() - chord)) < 0.1, col
 
 
-def test_ros1_bag_with_renamed_topics_through_a_mapping(written, synthetic, tmp_path):
+def renamed_bag(src, bag, rename):
+    """The ROS 1 bag ``src`` with only the topics of ``rename``, under their new names
+    (rosbags' reader and writer)."""
     from rosbags.highlevel import AnyReader
     from rosbags.rosbag1 import Writer
 
-    from lapkit.cli import app
     from lapkit.logs import msgdefs
 
-    rename = {"/ins/imu": "/imu/data", "/ins/odometry": "/wheel/odom", "/can/rx": "/can/rx"}
-    bag = tmp_path / "foreign.bag"
     store = msgdefs.typestore_ros1()
-    with AnyReader([written["bag"]], default_typestore=store) as reader, Writer(bag) as w:
+    with AnyReader([src], default_typestore=store) as reader, Writer(bag) as w:
         conns = {}
         for c in reader.connections:
             if c.topic in rename:
                 conns[c.id] = w.add_connection(rename[c.topic], c.msgtype, typestore=store)
         for c, t, raw in reader.messages([c for c in reader.connections if c.id in conns]):
             w.write(conns[c.id], t, raw)
+    return bag
+
+
+def test_ros1_bag_with_renamed_topics_through_a_mapping(written, synthetic, tmp_path):
+    from lapkit.cli import app
+
+    rename = {"/ins/imu": "/imu/data", "/ins/odometry": "/wheel/odom", "/can/rx": "/can/rx"}
+    bag = renamed_bag(written["bag"], tmp_path / "foreign.bag", rename)
     mapping = tmp_path / "car.toml"
     mapping.write_text('[nav]\nimu = "/imu/data"\nodometry = "/wheel/odom"\n')
     out = tmp_path / "s.parquet"
@@ -122,3 +129,24 @@ def test_ros1_bag_with_renamed_topics_through_a_mapping(written, synthetic, tmp_
     with pytest.raises(InputError, match=r"no navigation data.*topics found: /can/rx.*"
                                          r"/imu/data \(sensor_msgs/msg/Imu"):
         ingest([bag], track="thunderhill_west")
+
+
+def test_the_error_gives_the_mapping_lines_that_read_a_foreign_bag(written, synthetic,
+                                                                    tmp_path):
+    """A ROS 1 driver's names (/fix, /imu/data, /vel): the message names what lapkit expects
+    and the mapping lines; those lines, written to a file, read the bag."""
+    rename = {"/ins/nav_sat_fix": "/fix", "/ins/imu": "/imu/data", "/ins/velocity": "/vel",
+              "/can/rx": "/can/rx"}
+    bag = renamed_bag(written["bag"], tmp_path / "ros1_driver.bag", rename)
+    with pytest.raises(InputError) as info:
+        ingest([bag], track="thunderhill_west")
+    msg = str(info.value)
+    assert "\n" not in msg
+    assert 'lapkit reads [nav] nav_sat_fix = "/ins/nav_sat_fix", imu = "/ins/imu"' in msg
+    hint = msg.split("a --mapping file with [nav] ")[1].split(" (one key a line)")[0]
+    assert hint == 'nav_sat_fix = "/fix", imu = "/imu/data", velocity = "/vel"'
+    mapping = tmp_path / "ros1.toml"
+    mapping.write_text("[nav]\n" + "\n".join(hint.split(", ")) + "\n")
+    s = ingest([bag], track="thunderhill_west", mapping=mapping)
+    assert s.meta["nav"]["topics"] == ["/fix", "/imu/data", "/vel"]
+    assert np.median(np.abs(truth_error(s.table, synthetic.truth, "x_m"))) < 0.03

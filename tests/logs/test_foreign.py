@@ -46,30 +46,65 @@ def test_info_on_a_mcap_with_service_event_channels():
     assert "\n" not in warning
 
 
-def test_service_channel_in_a_car_log_does_not_stop_ingest(written, track, tmp_path):
-    """lapkit's own MCAP with the foreign file's service-event channel spliced in."""
+def with_service_channel(src, out):
+    """The MCAP ``src`` with the foreign file's service-event channel spliced in (mcap's reader
+    and writer)."""
     from mcap.reader import make_reader
     from mcap.writer import Writer
 
-    out = tmp_path / "with_service.mcap"
     with open(out, "wb") as g:
         w = Writer(g)
         w.start(profile="ros2", library="test")
-        for src in (written["mcap"], SERVICES_MCAP):
+        for path in (src, SERVICES_MCAP):
             schemas, channels = {}, {}
-            with open(src, "rb") as f:
+            with open(path, "rb") as f:
                 for schema, ch, msg in make_reader(f).iter_messages():
-                    if src == SERVICES_MCAP and "_service_event" not in ch.topic:
+                    if path == SERVICES_MCAP and "_service_event" not in ch.topic:
                         continue
                     if ch.id not in channels:
                         if schema.id not in schemas:
                             schemas[schema.id] = w.register_schema(schema.name, schema.encoding,
                                                                    schema.data)
                         channels[ch.id] = w.register_channel(ch.topic, ch.message_encoding,
-                                                             schemas[schema.id])
+                                                             schemas[schema.id], ch.metadata)
                     w.add_message(channels[ch.id], log_time=msg.log_time, data=msg.data,
                                   publish_time=msg.publish_time)
         w.finish()
+    return out
+
+
+def bag_folder(storage, folder):
+    """A rosbag2 folder (mcap storage) around the MCAP ``storage``, its metadata.yaml written
+    from the file's own summary (mcap's reader) with the storage's QoS."""
+    import shutil
+
+    from mcap.reader import make_reader
+
+    folder.mkdir()
+    shutil.copy(storage, folder / storage.name)
+    with open(storage, "rb") as f:
+        s = make_reader(f).get_summary()
+    counts, st = s.statistics.channel_message_counts, s.statistics
+    topics = "".join(
+        f"  - message_count: {counts.get(cid, 0)}\n    topic_metadata:\n"
+        f"      name: {ch.topic}\n"
+        f"      offered_qos_profiles: {json.dumps(ch.metadata.get('offered_qos_profiles', ''))}\n"
+        f"      serialization_format: cdr\n      type: {s.schemas[ch.schema_id].name}\n"
+        f"      type_description_hash: {ch.metadata.get('topic_type_hash', '')}\n"
+        for cid, ch in sorted(s.channels.items()))
+    (folder / "metadata.yaml").write_text(
+        "rosbag2_bagfile_information:\n  version: 8\n  storage_identifier: mcap\n"
+        f"  duration:\n    nanoseconds: {st.message_end_time - st.message_start_time}\n"
+        f"  starting_time:\n    nanoseconds_since_epoch: {st.message_start_time}\n"
+        f"  message_count: {st.message_count}\n  relative_file_paths:\n    - {storage.name}\n"
+        "  compression_format: ''\n  compression_mode: ''\n"
+        "  topics_with_message_count:\n" + topics)
+    return folder
+
+
+def test_service_channel_in_a_car_log_does_not_stop_ingest(written, track, tmp_path):
+    """lapkit's own MCAP with the foreign file's service-event channel spliced in."""
+    out = with_service_channel(written["mcap"], tmp_path / "with_service.mcap")
     log = read_log(out)
     assert log.topics["/add_two_ints/_service_event"].count == 6
     assert log.message_count == sum(mcap_counts(out).values())
@@ -210,3 +245,39 @@ def test_lapkit_blf_cut_to_half(synthetic, tmp_path, cli):
     code, _, err = cli("info", nothing)
     assert code == 2 and err.count("\n") == 1
     assert "truncated BLF, no frame readable" in err
+
+
+# ------------------------------------------------------------ ROS 2 bag folders with services
+def test_rosbag2_folder_with_service_events(tmp_path, cli):
+    from rosbags.highlevel import AnyReader
+
+    folder = bag_folder(SERVICES_MCAP, tmp_path / "services")
+    with pytest.raises(Exception, match="Could not parse"):  # rosbags' AnyReader alone
+        AnyReader([folder]).open()
+    code, out, err = cli("info", folder, "--json")
+    assert code == 0, err
+    data = json.loads(out)
+    assert {t["topic"]: t["count"] for t in data["topics"] if t["count"]} == mcap_counts(
+        SERVICES_MCAP)
+    (w,) = data["warnings"]
+    assert "cannot parse the message definition of example_interfaces/srv/AddTwoInts_Event" in w
+
+
+def test_lapkit_rosbag2_with_a_service_channel_gives_the_same_session(written, track,
+                                                                      tmp_path):
+    (storage,) = written["ros2_mcap"].glob("*.mcap")
+    merged = with_service_channel(storage, tmp_path / "merged.mcap")
+    folder = bag_folder(merged, tmp_path / "car_ros2mcap")
+    ref = ingest([written["ros2_mcap"]], track=track)
+    s = ingest([folder], track=track)
+    assert s.meta["sources"][0]["messages"] == sum(mcap_counts(merged).values())
+    np.testing.assert_array_equal(s.table.select_dtypes("number").to_numpy(float),
+                                  ref.table.select_dtypes("number").to_numpy(float))
+
+
+def test_a_bag_cut_short_is_one_line(written, tmp_path, cli):
+    cut = tmp_path / "cut.bag"
+    cut.write_bytes(written["bag"].read_bytes()[: written["bag"].stat().st_size // 2])
+    code, _, err = cli("info", cut)
+    assert code == 2 and err.count("\n") == 1
+    assert "cannot open bag" in err and "rosbag reindex" in err

@@ -257,6 +257,30 @@ def _true_friction(logs: list[RawLog], grid: np.ndarray, max_gap_s: float
     return out
 
 
+#: mapping key under [nav] -> the message type the OxTS driver publishes there
+_NAV_TYPES = {"nav_sat_fix": "sensor_msgs/msg/NavSatFix", "imu": "sensor_msgs/msg/Imu",
+              "velocity": "geometry_msgs/msg/TwistStamped", "odometry": "nav_msgs/msg/Odometry"}
+
+
+def _mapping_hint(logs: list[RawLog], mp: dict[str, Any]) -> str:
+    """The [nav] mapping lines that would read the navigation topics the logs hold under other
+    names than the mapping's (e.g. a ROS 1 driver's /fix), or ''."""
+    found: dict[str, list[str]] = {}
+    for lg in logs:
+        for t in lg.topics.values():
+            found.setdefault(t.msgtype, []).append(t.name)
+    lines = []
+    for key, msgtype in _NAV_TYPES.items():
+        names = found.get(msgtype, [])
+        want = "/" + str(mp["nav"].get(key, "")).lstrip("/")
+        if names and not any("/" + n.lstrip("/") == want for n in names):
+            lines.append(f'{key} = "{sorted(names)[0]}"')
+    if not lines:
+        return ""
+    return ("; to read them, a --mapping file with [nav] " + ", ".join(lines)
+            + " (one key a line)")
+
+
 def _topic_summary(logs: list[RawLog]) -> str:
     names = sorted({f"{t.name} ({t.msgtype}, {t.count})" for lg in logs
                     for t in lg.topics.values()})
@@ -308,8 +332,10 @@ def ingest(
     if nav is None and mp["nav"]["source"] in ("auto", "driver"):
         nav = nav_from_driver(logs, mp["nav"])
     if nav is None:
+        names = ", ".join(f'{k} = "{mp["nav"][k]}"' for k in _NAV_TYPES if k in mp["nav"])
         raise InputError("no navigation data: no NCOM packets and no OxTS driver topics "
-                         f"(NavSatFix/Odometry); topics found: {_topic_summary(logs)}",
+                         f"(NavSatFix/Odometry; lapkit reads [nav] {names}); topics found: "
+                         f"{_topic_summary(logs)}{_mapping_hint(logs, mp)}",
                          source=", ".join(str(p) for p in paths))
     nav_series, nav_meta = nav
     meta["nav"] = nav_meta
@@ -393,8 +419,8 @@ def ingest(
     if missing:
         decoded = ", ".join(meta.get("can", {}).get("messages_decoded", [])) or "none"
         raise InputError(f"required channels missing: {', '.join(missing)}; topics found: "
-                         f"{_topic_summary(logs)}; CAN messages decoded: {decoded}",
-                         source=", ".join(str(p) for p in paths))
+                         f"{_topic_summary(logs)}; CAN messages decoded: {decoded}"
+                         f"{_mapping_hint(logs, mp)}", source=", ".join(str(p) for p in paths))
 
     # dropouts: grid points inside a navigation gap longer than max_gap
     gap = np.zeros(grid.shape, dtype=bool)

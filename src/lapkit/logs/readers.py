@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import gzip
 import hashlib
+import heapq
 import io
 import json
 import os
@@ -205,17 +206,71 @@ def _undecodable(log: RawLog, topic: TopicData, err: Exception, what: str) -> No
 
 
 # ----------------------------------------------------------------------------- rosbags
-def _open_bag(paths: list[Path], source: Path):
+class _PlainRosbag2:
+    """ROS 2 bags through rosbags' rosbag2 ``Reader`` without AnyReader, whose parsing of every
+    topic's message definition fails on one it cannot read (a service's ``---``): messages are
+    deserialized with lapkit's standard ROS 2 types; topics of other types are counted only."""
+
+    is2 = True
+
+    def __init__(self, paths: list[Path]) -> None:
+        from rosbags.rosbag2 import Reader
+
+        self.readers = []
+        try:
+            for p in paths:
+                r = Reader(p)
+                r.open()
+                self.readers.append(r)
+        except BaseException:
+            self.close()
+            raise
+        self.connections = [c for r in self.readers for c in r.connections]
+        self.store = md.typestore_ros2()
+
+    def messages(self):
+        return heapq.merge(*(r.messages() for r in self.readers), key=lambda m: m[1])
+
+    def deserialize(self, raw: bytes, msgtype: str):
+        return self.store.deserialize_cdr(raw, msgtype)
+
+    def close(self) -> None:
+        for r in self.readers:
+            r.close()
+
+
+def _one_line(err: Exception) -> str:
+    text = " ".join(str(err).split())
+    return f"{type(err).__name__}: {text[:160]}{'…' if len(text) > 160 else ''}"
+
+
+def _open_bag(paths: list[Path], source: Path, warnings: list[str] | None = None):
     from rosbags.highlevel import AnyReader
 
     try:
         reader = AnyReader(paths, default_typestore=md.typestore_ros2())
         reader.open()
+        return reader
     except Exception as err:  # rosbags: ReaderError, AnyReaderError, sqlite3 errors
-        raise LogError(f"cannot open bag ({type(err).__name__}: {err}); if it was cut short, "
-                       "reindex it (ROS 1: `rosbag reindex`; ROS 2: `ros2 bag reindex`)",
-                       source=source) from err
-    return reader
+        failure = err
+    unparsed = re.search(r"Could not parse:\s*'MSG: ([\w/]+)", str(failure))
+    if unparsed and all(p.is_dir() or p.suffix in (".db3", ".mcap") for p in paths):
+        try:
+            reader = _PlainRosbag2(paths)
+        except Exception:  # reported below, with rosbags' own first error
+            pass
+        else:
+            if warnings is not None:
+                warnings.append(
+                    f"{source}: rosbags cannot parse the message definition of "
+                    f"{unparsed[1]}{' (a service)' if '/srv/' in unparsed[1] else ''}; read "
+                    "with lapkit's standard ROS 2 types, topics of other types counted only")
+            return reader
+    damaged = re.search(r"index|header|truncat|malformed|not a database|unexpected end",
+                        str(failure), re.IGNORECASE)
+    raise LogError(f"cannot open bag ({_one_line(failure)})"
+                   + ("; if it was cut short, reindex it (ROS 1: `rosbag reindex`; ROS 2: "
+                      "`ros2 bag reindex`)" if damaged else ""), source=source) from failure
 
 
 @dataclass
@@ -268,7 +323,7 @@ def read_rosbag(path: Path, progress: Progress | None = None) -> RawLog:
         except OSError:
             shutil.copyfile(path, source)
     try:
-        got = _read_bag(_open_bag([source], path), size, progress)
+        got = _read_bag(_open_bag([source], path, log.warnings), size, progress)
     except BaseException:
         stack.close()
         raise
@@ -278,7 +333,8 @@ def read_rosbag(path: Path, progress: Progress | None = None) -> RawLog:
         expected = got.expected
         if path.is_dir() and got.n < expected and got.error is None:
             files = sorted(p for p in path.iterdir() if p.suffix in (".db3", ".mcap"))
-            direct = _read_bag(_open_bag(files, path), size, progress) if files else None
+            direct = (_read_bag(_open_bag(files, path, log.warnings), size, progress) if files
+                      else None)
             if direct is not None:
                 readers.append(direct.reader)
             if direct is not None and direct.n > got.n:
