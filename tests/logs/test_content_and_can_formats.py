@@ -82,6 +82,11 @@ def test_empty_and_unknown_files(tmp_path, cli):
     empty.write_bytes(b"")
     code, _, err = cli("info", empty)
     assert code == 2 and err == f"error: {empty}: empty file (0 bytes)\n"
+    stub = tmp_path / "stub.blf"
+    stub.write_bytes((FOREIGN / "python-can" / "issue_1905.blf").read_bytes()[:50])
+    code, _, err = cli("info", stub)
+    assert code == 2 and err == (f"error: {stub}: BLF cut inside its 144-byte file header "
+                                 "(50 bytes): no frame\n")
     junk = tmp_path / "junk.dat"
     junk.write_bytes(b"\x00\x01 not a log")
     code, _, err = cli("info", junk)

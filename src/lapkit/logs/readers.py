@@ -416,6 +416,7 @@ CAN_FORMATS = {
     "blf": "Vector BLF", "asc": "Vector ASC", "candump": "candump -L log",
     "candump-ta": "candump -ta (absolute time)", "trc": "PEAK TRC",
 }
+BLF_HEADER_BYTES = 144  # python-can's FILE_HEADER_SIZE
 _CANDUMP_L = re.compile(r"^\(\d+(\.\d+)?\)\s+\S+\s+[0-9A-Fa-f]+#")
 _CANDUMP_TA = re.compile(r"^\(\s*[0-9][0-9 :.\-]*\)\s+\S+\s+[0-9A-Fa-f]+\s+\[\d+\]")
 _CANDUMP_PLAIN = re.compile(r"^\S+\s+[0-9A-Fa-f]+\s+\[\d+\]")
@@ -526,6 +527,9 @@ def read_can_log(path: Path, progress: Progress | None = None) -> RawLog:
         raise LogError("not a CAN log lapkit reads (" + ", ".join(CAN_FORMATS.values()) + "; "
                        "plain or .gz)", source=path)
     log = RawLog(path, "can-" + fmt, size, digest)
+    if fmt == "blf" and size < BLF_HEADER_BYTES:
+        raise LogError(f"BLF cut inside its {BLF_HEADER_BYTES}-byte file header ({size} bytes): "
+                       "no frame", source=path)
     named = {".asc": ("asc",), ".blf": ("blf",), ".trc": ("trc",),
              ".log": ("candump", "candump-ta")}.get(_suffix(path))
     if named is not None and fmt not in named:
