@@ -79,3 +79,24 @@ def short_sim_logs(short_sim_run, tmp_path_factory):
     track, vehicle, result = short_sim_run
     run = to_rundata(result, track, vehicle, seed=3)
     return run, write_all(tmp_path_factory.mktemp("sim") / "short", run)
+
+
+@pytest.fixture(scope="session")
+def short_sim_replay(short_sim_logs, thw_reference, tmp_path_factory):
+    """That log's MCAP ingested and replayed with the simulator's own controller
+    (``ipopt-warm``, μ_lim 0.95), both written: ``(session, session_path, result,
+    replay_path)`` (tests/replay and tests/report)."""
+    from lapkit.ingest import ingest
+    from lapkit.replay import ReplaySettings, replay_session, write_replay
+
+    track, vehicle, _, reference = thw_reference
+    _, paths = short_sim_logs
+    folder = tmp_path_factory.mktemp("short-replay")
+    session = ingest([paths["mcap"]], track=track)
+    session_path = folder / "short_sim.parquet"
+    session.write(session_path)
+    result = replay_session(session, reference, vehicle,
+                            ReplaySettings(config="ipopt-warm", mu_limit=0.95))
+    replay_path = folder / "short_sim.replay.parquet"
+    write_replay(result, replay_path)
+    return session, session_path, result, replay_path

@@ -36,15 +36,8 @@ def test_the_previous_plan_covers_the_lookahead_gap():
 
 
 @pytest.fixture(scope="module")
-def replayed(short_sim_logs, short_sim_run, thw_reference, tmp_path_factory):
-    from lapkit.ingest import ingest
-    from lapkit.replay import ReplaySettings, replay_session
-
-    track, vehicle, _, reference = thw_reference
-    _, paths = short_sim_logs
-    session = ingest([paths["mcap"]], track=track)
-    result = replay_session(session, reference, vehicle,
-                            ReplaySettings(config="ipopt-warm", mu_limit=0.95))
+def replayed(short_sim_replay, short_sim_run):
+    session, _, result, _ = short_sim_replay
     return session, result, short_sim_run[2]
 
 

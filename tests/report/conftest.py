@@ -1,5 +1,5 @@
-"""A report of two sessions once per test run: the shipped 800 m simulator log (with a real
-replay of T1's braking zone and entry, and its true friction) and a synthetic log with one
+"""A report of two sessions once per test run: the tests' 200 m simulator log (with its
+replay by the simulator's own controller, and its true friction) and a synthetic log with one
 complete lap (lap and sector tables), against the Thunderhill West reference."""
 
 from __future__ import annotations
@@ -8,10 +8,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-
-SAMPLE = Path(__file__).resolve().parents[2] / "sample_logs" / "thw_adaptive_muinit085.mcap"
-#: the replayed stretch of the sample log (m): T1's braking zone and entry
-WINDOW = {"from_s_m": 250.0, "to_s_m": 400.0}
 
 
 @dataclass
@@ -27,25 +23,18 @@ class ReportFiles:
 
 
 @pytest.fixture(scope="session")
-def report_inputs(thw_reference, written, tmp_path_factory):
-    """``(sample session, synthetic session, replay, reference)`` paths."""
+def report_inputs(short_sim_replay, thw_reference, written, tmp_path_factory):
+    """``(simulator session, synthetic session, replay, reference)`` paths."""
     from lapkit.ingest import ingest
-    from lapkit.replay import ReplaySettings, replay_session, write_replay
 
-    _, vehicle, _, reference = thw_reference
+    _, sim_session, _, replay = short_sim_replay
+    reference = thw_reference[3]
     folder = tmp_path_factory.mktemp("report-inputs")
     ref_path = folder / "reference.parquet"
     reference.save(ref_path)
-    sample = folder / "muinit085.parquet"
-    session = ingest([SAMPLE], track="thunderhill_west")
-    session.write(sample)
     synthetic = folder / "synthetic.parquet"
     ingest([written["mcap"]], track="thunderhill_west").write(synthetic)
-    result = replay_session(session, reference, vehicle,
-                            ReplaySettings(config="ipopt-warm", mu_init=0.85, **WINDOW))
-    replay = folder / "replay.parquet"
-    write_replay(result, replay)
-    return sample, synthetic, replay, ref_path
+    return sim_session, synthetic, replay, ref_path
 
 
 @pytest.fixture(scope="session")

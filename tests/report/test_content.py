@@ -86,7 +86,7 @@ def test_gg_envelope_is_mu_limit_times_the_median_estimate(report_files):
 
 
 def test_the_acceleration_map_is_coloured_by_the_combined_acceleration(report_files):
-    ax = _figure(report_files, "map-muinit085").axes[0]
+    ax = _figure(report_files, "map-short_sim").axes[0]
     points = ax.collections[0]
     a_x, a_y, x, y = _columns(report_files.sessions[0], "ax_filt_mps2", "ay_filt_mps2", "x_m",
                               "y_m")
@@ -95,18 +95,18 @@ def test_the_acceleration_map_is_coloured_by_the_combined_acceleration(report_fi
     np.testing.assert_allclose(points.get_offsets(), np.column_stack([x[ok], y[ok]]))
 
 
-def test_friction_traces_are_the_estimate_and_the_logs_truth(report_files):
+def test_friction_traces_are_the_estimate_and_the_logs_truth(report_files, lc500):
     ax_front = _figure(report_files, "friction").axes[0]
     lines = {ln.get_label(): ln for ln in ax_front.get_lines()}
     ukf = pq.read_table(report_files.replay.with_suffix(".ukf.parquet")).to_pandas()
-    estimate = lines["μ̂ muinit085 (ipopt-warm)"].get_ydata()
+    estimate = lines["μ̂ short_sim (ipopt-warm)"].get_ydata()
     np.testing.assert_allclose(estimate[np.isfinite(estimate)],
                                ukf.loc[ukf["valid"], "mu_front"], rtol=1e-12)
-    truth = lines["true μ muinit085"].get_ydata()
+    truth = lines["true μ short_sim"].get_ydata()
     (true_mu,) = _columns(report_files.sessions[0], "true_mu_front")
     np.testing.assert_allclose(truth[np.isfinite(truth)], true_mu[np.isfinite(true_mu)])
-    # the simulator's true front friction of the sample log (sample_logs/README.md)
-    assert np.nanmedian(truth) == pytest.approx(1.004, abs=1e-6)
+    # the simulator's default road: the vehicle's own friction
+    assert np.nanmedian(truth) == pytest.approx(lc500.tyres.mu_front, abs=1e-6)
 
 
 def test_lap_table_shows_the_sessions_lap_and_sector_times(report_files, html_tables):
