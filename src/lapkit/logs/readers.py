@@ -28,6 +28,7 @@ import os
 import re
 import shutil
 import tempfile
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -152,12 +153,13 @@ def read_mcap(path: Path, progress: Progress | None = None) -> RawLog:
                         "unread_fraction": round(1 - pos / max(size, 1), 4),
                         "reason": f"{type(err).__name__}: {err}"}
             log.warnings.append(
-                f"{path}: truncated or corrupt MCAP ({type(err).__name__}); kept {n} messages "
+                f"{path}: truncated or corrupt MCAP ({_one_line(err)}); kept {n} messages "
                 f"read before the damage; {size - pos} bytes "
                 f"({100 * (1 - pos / max(size, 1)):.1f} % of the "
                 "file (the damaged chunk and everything after it) lost")
             if n == 0:
-                raise LogError(f"truncated or corrupt MCAP, no message readable ({err})",
+                raise LogError("truncated or corrupt MCAP, no message readable "
+                               f"({_one_line(err)})",
                                source=path) from err
     if progress is not None:
         progress(size, size)
@@ -239,8 +241,11 @@ class _PlainRosbag2:
             r.close()
 
 
-def _one_line(err: Exception) -> str:
+def _one_line(err: BaseException) -> str:
+    """``Type: message`` of an exception on one line, at most 160 characters of message."""
     text = " ".join(str(err).split())
+    if not text:
+        return type(err).__name__
     return f"{type(err).__name__}: {text[:160]}{'…' if len(text) > 160 else ''}"
 
 
@@ -353,7 +358,7 @@ def read_rosbag(path: Path, progress: Progress | None = None) -> RawLog:
             log.warnings.append(f"{path}: bag damaged after {got.n} of {expected} messages "
                                 f"({type(err).__name__}); {expected - got.n} lost")
             if got.n == 0:
-                raise LogError(f"bag is damaged, no message readable ({err})",
+                raise LogError(f"bag is damaged, no message readable ({_one_line(err)})",
                                source=path) from err
         elif got.n != expected:
             log.lost = {"messages_read": got.n, "messages_expected": expected,
@@ -467,11 +472,14 @@ def can_format(path: Path) -> str | None:
 
 
 def _first_bad_candump_line(path: Path) -> str:
-    with _open_maybe_gzip(path, "rt") as f:
-        for no, raw in enumerate(f, 1):
-            line = raw.strip()
-            if line and not _CANDUMP_L.match(line):
-                return f"line {no} ({line[:60]!r})"
+    try:
+        with _open_maybe_gzip(path, "rt") as f:
+            for no, raw in enumerate(f, 1):
+                line = raw.strip()
+                if line and not _CANDUMP_L.match(line):
+                    return f"line {no} ({line[:60]!r})"
+    except (OSError, EOFError) as err:  # a cut gzip stream
+        return f"the end of the compressed data ({type(err).__name__})"
     return "a line"
 
 
@@ -556,11 +564,18 @@ def read_can_log(path: Path, progress: Progress | None = None) -> RawLog:
             data += bytes(m.data[:8]).ljust(8, b"\0")
     except LogError:
         raise
+    except (EOFError, gzip.BadGzipFile, zlib.error) as e:  # compressed data cut or damaged
+        if not t:
+            raise LogError(f"gzip-compressed {CAN_FORMATS[fmt]} cut short or damaged before "
+                           f"its first frame ({_one_line(e)})", source=path) from e
+        log.lost = {"frames_read": len(t), "reason": f"compressed data: {_one_line(e)}"}
+        log.warnings.append(f"{path}: gzip-compressed data cut short or damaged "
+                            f"({_one_line(e)}); kept the {len(t)} frames before it")
     except Exception as e:  # python-can raises ValueError/struct errors on bad lines
         if not (isinstance(reader, can.BLFReader) and t):
             where = (f" at {_first_bad_candump_line(path)}; expected {_CANDUMP_HINT}"
                      if fmt == "candump" else "")
-            raise LogError(f"cannot read {CAN_FORMATS[fmt]}{where} ({type(e).__name__}: {e})",
+            raise LogError(f"cannot read {CAN_FORMATS[fmt]}{where} ({_one_line(e)})",
                            source=path) from e
         failure = e
     finally:
