@@ -90,7 +90,7 @@ def test_filtered_acceleration_is_closer_to_truth(session, synthetic):
 def test_write_parquet_and_sidecar(session, tmp_path):
     p, side = session.write(tmp_path / "s.parquet")
     back = pd.read_parquet(p)
-    assert len(back) == len(session.table)
+    pd.testing.assert_frame_equal(back, session.table)  # every column, dtype and value
     meta = json.loads(side.read_text())
     assert meta["sources"][0]["sha256"] and meta["rate_hz"] == 100.0
     assert meta["columns"]["speed_mps"]["unit"] == "m/s"
@@ -173,4 +173,12 @@ def test_cli_ingest_and_info(written, tmp_path):
 
 
 def test_gps_time_offset_is_utc():
-    assert ncom_mod.gps_to_unix_s(ncom_mod.unix_to_gps_s(1.7e9)) == 1.7e9
+    """GPS time counts from 1980-01-06 00:00 UTC without leap seconds: 18 ahead of UTC since
+    2017-01-01 (IERS Bulletin C). The GPS seconds of 2023-11-14 22:13:20 UTC, by datetime."""
+    from datetime import UTC, datetime
+
+    utc = datetime(2023, 11, 14, 22, 13, 20, tzinfo=UTC)
+    gps = (utc - datetime(1980, 1, 6, tzinfo=UTC)).total_seconds() + 18
+    assert gps == 1_384_035_218
+    assert ncom_mod.unix_to_gps_s(utc.timestamp()) == gps
+    assert ncom_mod.gps_to_unix_s(gps) == utc.timestamp() == 1.7e9
