@@ -281,3 +281,35 @@ def test_a_bag_cut_short_is_one_line(written, tmp_path, cli):
     code, _, err = cli("info", cut)
     assert code == 2 and err.count("\n") == 1
     assert "cannot open bag" in err and "rosbag reindex" in err
+
+
+# ----------------------------------------------------- one topic from two publishers (ROS 1)
+def test_a_topic_in_two_connections_is_one_topic(written, track, tmp_path):
+    """/can/rx from two publishers (two ROS 1 connections, frames alternating): one topic with
+    every frame in time order, the same session as the one-publisher bag."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag1 import Writer
+
+    from lapkit.logs import msgdefs
+
+    store = msgdefs.typestore_ros1()
+    bag = tmp_path / "two_publishers.bag"
+    with AnyReader([written["bag"]], default_typestore=store) as reader, Writer(bag) as w:
+        conns = {}
+        for c in reader.connections:
+            conns[c.id] = [w.add_connection(c.topic, c.msgtype, typestore=store,
+                                            callerid=f"/node_{i}")
+                           for i in range(2 if c.topic == "/can/rx" else 1)]
+        for k, (c, t, raw) in enumerate(reader.messages()):
+            w.write(conns[c.id][k % len(conns[c.id])], t, raw)
+    with AnyReader([bag], default_typestore=store) as reader:
+        assert sum(1 for c in reader.connections if c.topic == "/can/rx") == 2
+        frames = sum(c.msgcount for c in reader.connections if c.topic == "/can/rx")
+    log = read_log(bag)
+    assert log.topics["/can/rx"].count == frames == read_log(written["bag"]).topics[
+        "/can/rx"].count
+    assert np.all(np.diff(log.topics["/can/rx"].log_time_ns) >= 0)
+    ref = ingest([written["bag"]], track=track)
+    s = ingest([bag], track=track)
+    np.testing.assert_array_equal(s.table.select_dtypes("number").to_numpy(float),
+                                  ref.table.select_dtypes("number").to_numpy(float))
