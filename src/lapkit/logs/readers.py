@@ -172,9 +172,17 @@ def read_mcap(path: Path, progress: Progress | None = None) -> RawLog:
         schema = schemas.get(ch.schema_id)
         msgtype = schema.name if schema is not None and ch.message_encoding == "cdr" else (
             ch.message_encoding)
-        topic = TopicData(ch.topic, msgtype, np.asarray(times[cid], dtype=np.int64))
-        log.topics[ch.topic] = topic
+        stamps = np.asarray(times[cid], dtype=np.uint64)  # MCAP log times are uint64 ns
         raws = datas[cid]
+        late = stamps > np.uint64(MAX_STAMP_S * 1e9)
+        if late.any():  # beyond int64 ns (year 2262): damage
+            log.stats.setdefault("messages_bad_time", {})[ch.topic] = int(late.sum())
+            log.warnings.append(f"{path}: topic {ch.topic}: {int(late.sum())} messages with "
+                                "impossible log times (beyond year 2262) skipped")
+            raws = [r for r, bad in zip(raws, late.tolist(), strict=True) if not bad]
+            stamps = stamps[~late]
+        topic = TopicData(ch.topic, msgtype, stamps.astype(np.int64))
+        log.topics[ch.topic] = topic
         try:
             if ch.message_encoding == "json":
                 topic.msgtype = "json"
@@ -422,6 +430,7 @@ CAN_FORMATS = {
     "candump-ta": "candump -ta (absolute time)", "trc": "PEAK TRC",
 }
 BLF_HEADER_BYTES = 144  # python-can's FILE_HEADER_SIZE
+MAX_STAMP_S = 9.2e9  # int64 nanoseconds reach 2262-04-11
 _CANDUMP_L = re.compile(r"^\(\d+(\.\d+)?\)\s+\S+\s+[0-9A-Fa-f]+#")
 _CANDUMP_TA = re.compile(r"^\(\s*[0-9][0-9 :.\-]*\)\s+\S+\s+[0-9A-Fa-f]+\s+\[\d+\]")
 _CANDUMP_PLAIN = re.compile(r"^\S+\s+[0-9A-Fa-f]+\s+\[\d+\]")
@@ -597,8 +606,18 @@ def read_can_log(path: Path, progress: Progress | None = None) -> RawLog:
             "is_error": np.asarray(err, bool), "is_extended": np.asarray(ext, bool),
             "is_rtr": np.asarray(rtr, bool),
             "data": np.frombuffer(bytes(data), np.uint8).reshape(-1, 8)}
+    t_s = np.asarray(t, dtype=float)
+    good = np.isfinite(t_s) & (np.abs(t_s) < MAX_STAMP_S)
+    if not good.all():
+        log.stats["frames_bad_time"] = int((~good).sum())
+        log.warnings.append(f"{path}: {int((~good).sum())} frames with impossible timestamps "
+                            "(not finite, or beyond year 2262) skipped")
+        if not good.any():
+            raise LogError(f"{CAN_FORMATS[fmt]}: no frame with a possible timestamp",
+                           source=path)
+        cols = {k: v[good] for k, v in cols.items()}
     log.topics["can"] = TopicData("can", md.CAN_FRAME,
-                                  np.round(np.asarray(t) * 1e9).astype(np.int64), cols,
+                                  np.round(t_s[good] * 1e9).astype(np.int64), cols,
                                   decoded=True)
     if progress is not None:
         progress(size, size)
