@@ -1,4 +1,9 @@
-"""True road friction along the track: constant, a lower-friction stretch, or a TOML table."""
+"""True road friction along the track: constant, a lower-friction stretch, or a TOML table.
+
+The profiles are built on the **plant's** friction (the true car of ``lapkit simulate
+--plant``; without it, the ``--vehicle``): ``nominal`` is its ``μ_f, μ_r``, ``drop`` and the
+``scale`` tables multiply them; only a table's ``mu`` keys give absolute values.
+"""
 
 from __future__ import annotations
 
@@ -10,8 +15,10 @@ import numpy as np
 
 from lapkit.errors import InputError
 
-#: The paper's Fig. 9 experiment: friction 1.0 everywhere except a stretch at 0.93.
+#: The paper's Fig. 9 experiment: friction 1.0 everywhere except a stretch at 0.93 (a 7 %
+#: drop; :func:`load_profile` applies the factor to the plant's own friction).
 DROP_HIGH, DROP_LOW, DROP_START_M, DROP_END_M, DROP_RAMP_M = 1.0, 0.93, 900.0, 1700.0, 20.0
+DROP_FACTOR = DROP_LOW / DROP_HIGH
 
 
 @dataclass(frozen=True)
@@ -42,37 +49,65 @@ def constant(mu_front: float, mu_rear: float, name: str = "constant") -> Frictio
                            np.array([float(mu_rear)]))
 
 
-def drop(length_m: float, *, high: float = DROP_HIGH, low: float = DROP_LOW,
-         start_m: float = DROP_START_M, end_m: float = DROP_END_M,
+def drop(length_m: float, mu_front: float = DROP_HIGH, mu_rear: float = DROP_HIGH, *,
+         factor: float = DROP_FACTOR, start_m: float = DROP_START_M, end_m: float = DROP_END_M,
          ramp_m: float = DROP_RAMP_M) -> FrictionProfile:
-    """``high`` on both axles, ``low`` on ``[start, end]`` of every lap (linear ramps)."""
+    """``μ_f, μ_r`` (default 1.0), times ``factor`` (0.93) on ``[start, end]`` of every lap
+    (linear ramps)."""
     s = np.array([0.0, start_m, start_m + ramp_m, end_m - ramp_m, end_m, length_m])
-    mu = np.array([high, high, low, low, high, high])
-    return FrictionProfile("drop", s, mu, mu.copy(), length_m)
+    shape = np.array([1.0, 1.0, factor, factor, 1.0, 1.0])
+    return FrictionProfile("drop", s, mu_front * shape, mu_rear * shape, length_m)
 
 
 def load_profile(spec: str, vehicle, length_m: float) -> FrictionProfile:
-    """``nominal`` (the vehicle's μ_f, μ_r), ``drop``, or a TOML file::
+    """The true friction of ``vehicle`` — the **plant's** (the true car, not the model the
+    controller believes): ``nominal`` (its μ_f, μ_r), ``drop`` (them, × 0.93 on 900–1700 m),
+    or a TOML file, either factors of its friction::
 
         s_m = [0, 800, 820, 1500, 1520]     # arc length, m (periodic over the lap)
-        mu_front = [1.0, 1.0, 0.9, 0.9, 1.0]
-        mu_rear  = [1.0, 1.0, 0.9, 0.9, 1.0]  # or one list ``mu = [...]`` for both axles
+        scale_front = [1.0, 1.0, 0.9, 0.9, 1.0]
+        scale_rear  = [1.0, 1.0, 0.9, 0.9, 1.0]  # or one list ``scale = [...]`` for both
+
+    or absolute friction (``mu_front``/``mu_rear`` or ``mu``; the vehicle's is then unused).
     """
+    t = vehicle.tyres
     if spec == "nominal":
-        return constant(vehicle.tyres.mu_front, vehicle.tyres.mu_rear, "nominal")
+        return constant(t.mu_front, t.mu_rear, "nominal")
     if spec == "drop":
-        return drop(length_m)
+        return drop(length_m, t.mu_front, t.mu_rear)
     path = Path(spec)
     if not path.is_file():
         raise InputError("friction profile: expected 'nominal', 'drop' or a TOML file", path)
     try:
         data = tomllib.loads(path.read_text())
-        s = np.asarray(data["s_m"], dtype=float)
-        mu_f = np.asarray(data.get("mu_front", data.get("mu")), dtype=float)
-        mu_r = np.asarray(data.get("mu_rear", data.get("mu")), dtype=float)
-    except (KeyError, ValueError, TypeError, tomllib.TOMLDecodeError) as err:
-        raise InputError(f"friction profile: needs s_m and mu (or mu_front/mu_rear) ({err})",
-                         path) from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
+        raise InputError(f"friction profile: not valid TOML ({err})", path) from None
+    absolute = {"mu", "mu_front", "mu_rear"} & set(data)
+    relative = {"scale", "scale_front", "scale_rear"} & set(data)
+    if absolute and relative:
+        raise InputError("friction profile: give either mu (absolute) or scale (factors of "
+                         "the vehicle's friction) keys, not both", path)
+    unknown = set(data) - {"s_m", "mu", "mu_front", "mu_rear", "scale", "scale_front",
+                           "scale_rear"}
+    if unknown:
+        raise InputError(f"friction profile: unknown key(s) {', '.join(sorted(unknown))}",
+                         path)
+    key = "scale" if relative else "mu"
+    raw = (data.get("s_m"), data.get(f"{key}_front", data.get(key)),
+           data.get(f"{key}_rear", data.get(key)))
+    try:
+        if any(v is None for v in raw):
+            raise ValueError("missing")
+        s, mu_f, mu_r = (np.atleast_1d(np.asarray(v, dtype=float)) for v in raw)
+        if s.ndim != 1 or mu_f.ndim != 1 or mu_r.ndim != 1:
+            raise ValueError("not a list")
+    except (ValueError, TypeError):
+        raise InputError("friction profile: needs s_m and mu or scale (or their _front/_rear) "
+                         "as lists of numbers", path) from None
+    if relative:
+        if np.any(mu_f <= 0) or np.any(mu_r <= 0):
+            raise InputError("friction profile: scale factors must be > 0", path)
+        mu_f, mu_r = mu_f * t.mu_front, mu_r * t.mu_rear
     if not (s.shape == mu_f.shape == mu_r.shape) or s.size < 1 or np.any(np.diff(s) < 0):
         raise InputError("friction profile: s_m, mu_front, mu_rear must be equally long and "
                          "s_m increasing", path)
