@@ -7,6 +7,10 @@ solve — and until then the low-level layer keeps following the previous plan (
 that stretch: it is 120 m long). The real solve time is measured and recorded but does not
 stall simulated time; solves longer than the budget are counted (``overruns``).
 
+Two vehicles: the **model** (``vehicle``: what the NMPC, the low level and the UKF believe)
+and the **plant** (``plant_vehicle``, default the same: the true car the four-wheel plant
+simulates, with its own load-transfer ``k``, tyres and friction).
+
 Low level (100 Hz): the actuator targets of the active plan at the current ``s``
 (states linear in ``s``, rates piecewise constant — the same rule as ``Nmpc.command``), with
 the plan's rates used to lead the actuator lags (``target + T_lag · rate``); the gear from the
@@ -27,9 +31,10 @@ from lapkit.model import IX, NX, STATE_NAMES
 from lapkit.model.wheel_speed import rear_wheel_speed
 from lapkit.road import RoadSampler
 from lapkit.sim.friction import FrictionProfile, constant
-from lapkit.sim.plant import NPP, PP, PX, CompiledStep, Plant, PlantSettings
+from lapkit.sim.plant import NPP, PP, PX, CompiledStep, Plant, PlantSettings, describe_vehicles
 from lapkit.stepping import ControlStack, LoopRates, run_loop
 from lapkit.ukf.settings import UKF_INPUT_NAMES
+from lapkit.vehicle.params import VehicleParams
 from lapkit.vehicle.powertrain import PowertrainModel
 
 
@@ -98,12 +103,15 @@ class SimSettings:
 
 @dataclass
 class SimResult:
-    """Everything recorded: 100 Hz samples, one row per solve, per UKF step, and metadata."""
+    """Everything recorded: 100 Hz samples, one row per solve, per UKF step, and metadata.
+    ``plant_vehicle``: the true car the plant simulated (None: the model vehicle);
+    ``meta["vehicles"]`` names both (:func:`lapkit.sim.plant.describe_vehicles`)."""
 
     samples: dict[str, np.ndarray]
     solves: dict[str, np.ndarray]
     ukf: dict[str, np.ndarray]
     meta: dict
+    plant_vehicle: VehicleParams | None = None
 
 
 class LowLevel:
@@ -190,14 +198,21 @@ def record_sample(samples: dict[str, list], t: float, cmd: dict, xp: np.ndarray,
 class PlantSource:
     """The four-wheel plant as the stepping loop's source (:mod:`lapkit.stepping`): truth
     plus seeded sensor noise in, the low level's commands applied through the actuator lags,
-    one 100 Hz sample recorded per log tick."""
+    one 100 Hz sample recorded per log tick. ``vehicle`` is the model (what the measurement
+    processing believes), ``plant_vehicle`` the true car (default: the model)."""
 
     drives = True
 
     def __init__(self, vehicle, track, reference, st: SimSettings, ps: PlantSettings,
-                 friction: FrictionProfile) -> None:
+                 friction: FrictionProfile, plant_vehicle=None) -> None:
         self.vehicle, self.st, self.friction = vehicle, st, friction
-        self.plant = Plant(vehicle, ps)
+        self.plant_vehicle = vehicle if plant_vehicle is None else plant_vehicle
+        self.plant = Plant(self.plant_vehicle, ps)
+        #: the front share of the lateral load transfer the wheel-speed processing assumes:
+        #: the plant's setting if given, else the model's b/L (the plant's default)
+        c = vehicle.chassis
+        self.roll_front_model = (ps.roll_front_share if ps.roll_front_share is not None
+                                 else c.cg_to_rear_axle_m / c.wheelbase_m)
         self._step = CompiledStep(self.plant)
         self._axle_torques = self.plant.f_axle_torques
         self.road = RoadSampler(track, reference)
@@ -217,7 +232,7 @@ class PlantSource:
 
     def _flying_start(self, reference) -> np.ndarray:
         """The reference's state at ``s0`` as the plant's."""
-        st, vehicle = self.st, self.vehicle
+        st, vehicle = self.st, self.plant_vehicle
         xr = reference.states_at([st.s0_m])[0]
         xp = np.zeros(len(PX))
         V0, b0 = xr[IX["speed_mps"]], xr[IX["sideslip_rad"]]
@@ -265,7 +280,7 @@ class PlantSource:
                 yaw_rate_radps=x[IX["yaw_rate_radps"]], speed_mps=x[IX["speed_mps"]],
                 dfz_n=dfz_n, curvature_1pm=road["curvature_1pm"], grade_rad=road["grade_rad"],
                 bank_rad=road["bank_rad"], dgrade_1pm=road["dgrade_1pm"],
-                roll_front_share=self.plant.roll_front)
+                roll_front_share=self.roll_front_model)
         for name, sigma in (("yaw_rate_radps", nz.yaw_rate_radps), ("speed_mps", nz.speed_mps),
                             ("sideslip_rad", nz.sideslip_rad), ("e_m", nz.position_m),
                             ("dphi_rad", nz.angle_rad),
@@ -329,9 +344,13 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
                          friction: FrictionProfile | None = None,
                          plant_settings: PlantSettings | None = None,
                          progress: Callable[[dict], None] | None = None,
-                         nmpc=None) -> SimResult:
+                         nmpc=None, plant_vehicle: VehicleParams | None = None) -> SimResult:
     """Drive ``settings.laps`` laps (or ``distance_m``) of ``track`` with the NMPC (+ UKF):
-    the stepping loop (:func:`lapkit.stepping.run_loop`) with the plant as its source."""
+    the stepping loop (:func:`lapkit.stepping.run_loop`) with the plant as its source.
+
+    ``vehicle`` is the model the NMPC, the low level and the UKF believe (``reference`` was
+    computed for it); ``plant_vehicle`` the true car the plant simulates (None: the same).
+    ``friction`` (default: the plant's nominal μ_f, μ_r) is the plant's true friction."""
     from lapkit.nmpc import Nmpc, NmpcSettings
     from lapkit.ukf import FrictionUKF, UkfSettings
 
@@ -341,8 +360,9 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
     if st.rear_wheel_speed not in ("load-weighted", "mean"):
         raise ValueError("rear_wheel_speed must be 'load-weighted' or 'mean'")
     ps = plant_settings or PlantSettings(dt_s=st.plant_dt_s)
-    friction = friction or constant(vehicle.tyres.mu_front, vehicle.tyres.mu_rear, "nominal")
-    source = PlantSource(vehicle, track, reference, st, ps, friction)
+    truth = vehicle if plant_vehicle is None else plant_vehicle
+    friction = friction or constant(truth.tyres.mu_front, truth.tyres.mu_rear, "nominal")
+    source = PlantSource(vehicle, track, reference, st, ps, friction, plant_vehicle=truth)
     ctl = nmpc or Nmpc(vehicle, track, reference, NmpcSettings(mu_limit=st.mu_limit),
                        config=st.solver)
     ukf_kw = {}
@@ -382,14 +402,15 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
     out.update(source.plant.output_dict(np.column_stack([out[n] for n in PX]),
                                         np.column_stack([out[n] for n in PP])))
     meta = {"settings": st.to_dict(), "plant": asdict(ps), "friction": friction.describe(),
-            "track": track.name, "vehicle": vehicle.name, "length_m": L,
+            "track": track.name, "vehicle": vehicle.name, "plant_vehicle": truth.name,
+            "vehicles": describe_vehicles(vehicle, truth), "length_m": L,
             "wall_time_s": time.perf_counter() - wall0, "nmpc_failures": ctl.failures,
             "nmpc_calls": ctl.calls, "solve_overruns": stack.overruns,
             "budget_s": stack.budget_s, "completed": bool(source.s_m() >= source.end_s),
             "end_s_m": source.end_s, "s0_m": st.s0_m}
     ukf = {k: np.asarray(v) for k, v in stack.ukf_rows.items() if k != "valid"}
     ukf.update({k: np.asarray(v) for k, v in source.ukf_truth.items()})
-    return SimResult(out, solve_columns(stack), ukf, meta)
+    return SimResult(out, solve_columns(stack), ukf, meta, plant_vehicle=truth)
 
 
 def solve_columns(stack: ControlStack) -> dict[str, np.ndarray]:

@@ -11,6 +11,9 @@
 The pad is flat (κ = θ = ψ = 0), so the plant's curvilinear coordinates are Cartesian:
 ``x`` east = ``s``, ``y`` north = ``e`` about the track's geodetic origin (the log has real
 latitudes/longitudes there). The output has the same form as a closed-loop run.
+
+As in the closed loop, ``vehicle`` is the model the low level (gears, engine envelope) and the
+driver's speed control believe and ``plant_vehicle`` the true car the plant simulates.
 """
 
 from __future__ import annotations
@@ -22,7 +25,8 @@ import numpy as np
 
 from lapkit.sim.friction import FrictionProfile, constant
 from lapkit.sim.loop import LowLevel, SimResult, SimSettings, record_sample
-from lapkit.sim.plant import PP, PX, CompiledStep, Plant, PlantSettings
+from lapkit.sim.plant import PP, PX, CompiledStep, Plant, PlantSettings, describe_vehicles
+from lapkit.vehicle.params import VehicleParams
 
 MANOEUVRES = ("steps", "ramp-steer")
 
@@ -35,6 +39,11 @@ class ManoeuvreSettings:
     ramp_s: float = 25.0  #: duration of each steer ramp (up or down)
     seed: int = 0
     plant_dt_s: float = 0.002
+    #: stop after this much simulated time, s (None: the whole schedule)
+    duration_s: float | None = None
+    #: the plant step as generated C (False: CasADi's interpreted function, ≈ 8× slower per
+    #: step but no compile for a plant the cache has not seen)
+    compiled: bool = True
 
 
 def _steps_schedule():
@@ -50,14 +59,20 @@ def _steps_schedule():
 def simulate_manoeuvre(vehicle, settings: ManoeuvreSettings | None = None, *,
                        friction: FrictionProfile | None = None,
                        plant_settings: PlantSettings | None = None,
-                       progress=None) -> SimResult:
+                       progress=None, plant_vehicle: VehicleParams | None = None) -> SimResult:
+    """Run the manoeuvre ``settings.kind`` on the plant of ``plant_vehicle`` (None: of
+    ``vehicle``), commanded through ``vehicle``'s low level; ``friction`` defaults to the
+    plant's nominal μ_f, μ_r."""
     ms = settings or ManoeuvreSettings()
     if ms.kind not in MANOEUVRES:
         raise ValueError(f"manoeuvre must be one of {', '.join(MANOEUVRES)}")
+    if ms.duration_s is not None and not ms.duration_s > 0:
+        raise ValueError("duration_s must be > 0")
     ps = plant_settings or PlantSettings(dt_s=ms.plant_dt_s)
-    friction = friction or constant(vehicle.tyres.mu_front, vehicle.tyres.mu_rear, "nominal")
-    plant = Plant(vehicle, ps)
-    step = CompiledStep(plant)
+    truth = vehicle if plant_vehicle is None else plant_vehicle
+    friction = friction or constant(truth.tyres.mu_front, truth.tyres.mu_rear, "nominal")
+    plant = Plant(truth, ps)
+    step = CompiledStep(plant, compiled=ms.compiled)
     sim_settings = SimSettings(seed=ms.seed, plant_dt_s=ms.plant_dt_s)
     low = LowLevel(vehicle, ps, sim_settings)
     low.lead = False
@@ -73,7 +88,7 @@ def simulate_manoeuvre(vehicle, settings: ManoeuvreSettings | None = None, *,
                          (3.0, "hold_peak", sign), (ms.ramp_s, "ramp_down", sign)]
         schedule += [(3.0, "hold", 0.0)]
     bounds = np.cumsum([0.0] + [d for d, _, _ in schedule])
-    total = bounds[-1]
+    total = bounds[-1] if ms.duration_s is None else min(bounds[-1], ms.duration_s)
     n_ticks = round(total / dt)
     samples: dict[str, list] = {}
     m = vehicle.chassis.mass_kg
@@ -125,6 +140,8 @@ def simulate_manoeuvre(vehicle, settings: ManoeuvreSettings | None = None, *,
                                  np.column_stack([out[n] for n in PP])))
     out["phase"] = np.asarray(phase_names)
     meta = {"manoeuvre": ms.kind, "settings": sim_settings.to_dict(), "friction":
-            friction.describe(), "vehicle": vehicle.name, "length_m": math.inf, "s0_m": 0.0,
-            "completed": True, "budget_s": 0.05, "schedule": [list(x) for x in schedule]}
-    return SimResult(out, {}, {}, meta)
+            friction.describe(), "vehicle": vehicle.name, "plant_vehicle": truth.name,
+            "vehicles": describe_vehicles(vehicle, truth), "length_m": math.inf, "s0_m": 0.0,
+            "completed": True, "budget_s": 0.05, "schedule": [list(x) for x in schedule],
+            "duration_s": total}
+    return SimResult(out, {}, {}, meta, plant_vehicle=truth)

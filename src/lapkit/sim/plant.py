@@ -340,6 +340,38 @@ class Plant:
         return -self.settings.pitch_gradient_radpg * ax_g
 
 
+def vehicle_identity(vehicle: VehicleParams) -> dict[str, str]:
+    """A vehicle's name and the sha256 of its parameters (``lapkit.reference.build.
+    vehicle_hash``, the reference cache's vehicle key)."""
+    from lapkit.reference.build import vehicle_hash
+
+    return {"name": vehicle.name, "sha256": vehicle_hash(vehicle)}
+
+
+def vehicle_differences(model: VehicleParams, plant: VehicleParams) -> dict[str, dict]:
+    """The parameters in which the plant (the true car) differs from the model the controller
+    believes: ``{"section.key": {"model": value, "plant": value}}`` (empty when equal)."""
+    a, b = model.to_dict(), plant.to_dict()
+    out: dict[str, dict] = {}
+    for key in a:
+        if isinstance(a[key], dict):
+            for name in a[key]:
+                if a[key][name] != b[key][name]:
+                    out[f"{key}.{name}"] = {"model": a[key][name], "plant": b[key][name]}
+        elif key not in ("name", "description") and a[key] != b[key]:
+            out[key] = {"model": a[key], "plant": b[key]}
+    return out
+
+
+def describe_vehicles(model: VehicleParams, plant: VehicleParams) -> dict:
+    """What a run's log was made with: the model vehicle (NMPC, low level, UKF) and the plant
+    vehicle (the true car), each by name and parameter hash, and what differs."""
+    model_id, plant_id = vehicle_identity(model), vehicle_identity(plant)
+    return {"model": model_id, "plant": plant_id,
+            "plant_is_model": model_id["sha256"] == plant_id["sha256"],
+            "plant_differs": vehicle_differences(model, plant)}
+
+
 class CompiledStep:
     """Fast ``x_next = step(x, p, dt)``: the SDIRK2 step as C (compiled once, cached on disk
     under ``$LAPKIT_CACHE_DIR/codegen`` by a hash of the function), called through CasADi's

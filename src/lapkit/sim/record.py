@@ -5,6 +5,9 @@ the plant's truth plus seeded sensor noise, the controller internals (one row pe
 ``/lapkit/controller``) and the simulation truth (``/lapkit/truth``, 20 Hz).
 :func:`summarise` gives lap times, track-bound violations, peak accelerations and solver
 statistics.
+
+The physics of the log (pitch, engine torque, the chassis layer's brake split, body width) is
+the plant's: ``result.plant_vehicle``, the true car, when the run had one, else ``vehicle``.
 """
 
 from __future__ import annotations
@@ -19,6 +22,12 @@ from lapkit.sim.plant import Plant
 from lapkit.vehicle.powertrain import PowertrainModel
 
 TRUTH_EVERY = 5  #: truth rows every 5th 100 Hz sample (20 Hz)
+
+
+def plant_vehicle_of(result, vehicle):
+    """The true car of a run: ``result.plant_vehicle`` if it had one, else ``vehicle``."""
+    plant = getattr(result, "plant_vehicle", None)
+    return vehicle if plant is None else plant
 
 
 def _pose(result, track, flat: bool):
@@ -39,6 +48,7 @@ def to_rundata(result, track, vehicle, *, seed: int = 0, flat: bool = False,
     from lapkit.logs import OXTS_DRIVER_RATES_HZ, RunData
     from lapkit.sim.loop import NoiseSettings
 
+    vehicle = plant_vehicle_of(result, vehicle)
     smp = result.samples
     nz = NoiseSettings(**result.meta["settings"]["noise"]) if "settings" in result.meta \
         else NoiseSettings()
@@ -138,6 +148,7 @@ def lap_times(result) -> list[float]:
 
 def summarise(result, track, vehicle) -> dict:
     """The run's numbers (all plain floats; JSON-ready)."""
+    vehicle = plant_vehicle_of(result, vehicle)
     smp = result.samples
     g = vehicle.gravity_mps2
     half = 0.5 * vehicle.chassis.body_width_m
@@ -187,7 +198,8 @@ def ukf_tuning_log(result, vehicle, plant_settings=None, *, seed: int = 0) -> di
     """A closed-loop run's 100 Hz samples as a UKF log (``lapkit.ukf.tune.TuningRun.log``):
     the inputs the loop gives the filter (load-weighted rear wheel speed with the true ``dF_z``,
     actual axle torques after ABS / TC, road, ``a_y,ff``) and ``(r, V, β)``, with the loop's
-    seeded sensor noise. The true friction is ``result.samples["mu_front"]``, ``["mu_rear"]``."""
+    seeded sensor noise. The true friction is ``result.samples["mu_front"]``, ``["mu_rear"]``.
+    ``vehicle`` is the model (the wheel-speed processing); the axle torques are the plant's."""
     from lapkit.model.wheel_speed import rear_wheel_speed
     from lapkit.sim.loop import NoiseSettings
     from lapkit.sim.plant import PP, PX
@@ -195,7 +207,10 @@ def ukf_tuning_log(result, vehicle, plant_settings=None, *, seed: int = 0) -> di
     smp = result.samples
     nz = NoiseSettings(**result.meta["settings"]["noise"]) if "settings" in result.meta \
         else NoiseSettings()
-    plant = Plant(vehicle, plant_settings)
+    plant = Plant(plant_vehicle_of(result, vehicle), plant_settings)
+    c = vehicle.chassis
+    roll_front = (plant.settings.roll_front_share if plant.settings.roll_front_share is not None
+                  else c.cg_to_rear_axle_m / c.wheelbase_m)
     xp = np.column_stack([smp[n] for n in PX])
     pp = np.column_stack([smp[n] for n in PP])
     n = xp.shape[0]
@@ -208,7 +223,7 @@ def ukf_tuning_log(result, vehicle, plant_settings=None, *, seed: int = 0) -> di
         yaw_rate_radps=r, speed_mps=speed, dfz_n=xp[:, PX["dfz_n"]],
         curvature_1pm=pp[:, PP["curvature_1pm"]], grade_rad=pp[:, PP["grade_rad"]],
         bank_rad=pp[:, PP["bank_rad"]], dgrade_1pm=pp[:, PP["dgrade_1pm"]],
-        roll_front_share=plant.roll_front)
+        roll_front_share=roll_front)
     rng = np.random.default_rng(seed)
 
     def noisy(values, sigma):
