@@ -1,5 +1,6 @@
 """``lapkit simulate``: closed-loop NMPC + UKF laps (or calibration manoeuvres) on the plant,
-written as the logs a real car records."""
+written as the logs a real car records. ``--vehicle`` is the model the NMPC, the low level and
+the UKF believe, ``--plant`` the true car the four-wheel plant simulates (default: the same)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,13 @@ from lapkit.cli.output import console, key_value_table
 
 def simulate(
     track: str = typer.Option("thunderhill_west", "--track", help="Track name or file."),
-    vehicle: str = typer.Option("lc500", "--vehicle", help="Preset name or vehicle TOML."),
+    vehicle: str = typer.Option("lc500", "--vehicle",
+                                help="The model the controller and UKF believe: preset name "
+                                     "or vehicle TOML."),
+    plant: str = typer.Option(None, "--plant",
+                              help="The true car the plant simulates: preset name or vehicle "
+                                   "TOML (e.g. base = \"lc500\" + overrides; default: "
+                                   "--vehicle)."),
     laps: float = typer.Option(2.0, "--laps", min=0.01, max=50, help="Laps to drive."),
     distance: float = typer.Option(None, "--distance", min=1.0,
                                    help="Drive this many metres instead of --laps."),
@@ -29,6 +36,8 @@ def simulate(
     seed: int = typer.Option(0, "--seed", help="Sensor-noise seed."),
     manoeuvre: str = typer.Option(None, "--manoeuvre",
                                   help="steps | ramp-steer: open-loop calibration run."),
+    duration: float = typer.Option(None, "--duration", min=0.01,
+                                   help="Stop after this much simulated time, s."),
     output: Path = typer.Option(..., "-o", "--output",
                                 help="Log file (.mcap, .bag, .ncom, .log, NAME_ros2/)."),
     all_formats: bool = typer.Option(False, "--all-formats",
@@ -38,7 +47,7 @@ def simulate(
     """Drive the four-wheel plant with the NMPC (+ UKF) and write what the car logs."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from lapkit.errors import InputError
+    from lapkit.errors import InputError, ParameterError
     from lapkit.fileio import check_writable
     from lapkit.logs import write_all, write_log
     from lapkit.sim.friction import load_profile
@@ -59,7 +68,15 @@ def simulate(
     check_writable(summary_path, force=force)
     track_obj = load_track(track)
     vehicle_obj = resolve_vehicle(vehicle)
-    profile = load_profile(mu_profile, vehicle_obj, track_obj.length_m)
+    if plant is None:
+        plant_obj = vehicle_obj
+    else:
+        try:
+            plant_obj = resolve_vehicle(plant)
+        except ParameterError as err:
+            raise ParameterError(f"--plant: {err}") from None
+    # the true friction is the plant's (nominal = its μ_f, μ_r; drop and scale tables multiply it)
+    profile = load_profile(mu_profile, plant_obj, track_obj.length_m)
 
     columns = (TextColumn("[bold]{task.description}"), BarColumn(),
                TextColumn("{task.fields[info]}"), TimeElapsedColumn())
@@ -74,9 +91,11 @@ def simulate(
                            info=f"t {d['t_s']:6.1f} s  V {d['speed_mps']:5.1f} m/s  "
                                 f"{d['phase']}")
 
-            result = simulate_manoeuvre(vehicle_obj, ManoeuvreSettings(kind=manoeuvre,
-                                                                       seed=seed),
-                                        friction=profile, progress=report_m)
+            result = simulate_manoeuvre(vehicle_obj,
+                                        ManoeuvreSettings(kind=manoeuvre, seed=seed,
+                                                          duration_s=duration),
+                                        friction=profile, progress=report_m,
+                                        plant_vehicle=plant_obj)
         else:
             from lapkit.reference import ReferenceSettings, compute_reference
             from lapkit.sim.loop import SimSettings, simulate_closed_loop
@@ -87,7 +106,7 @@ def simulate(
             bar.update(task, description="simulate", info="building the NMPC")
             settings = SimSettings(laps=laps, distance_m=distance, controller=controller,
                                    mu_init=mu_init, mu_limit=mu_limit, solver=solver,
-                                   seed=seed)
+                                   seed=seed, max_time_s=duration)
 
             def report(d):
                 bar.update(task, completed=d["s_m"] / d["end_s_m"],
@@ -97,7 +116,8 @@ def simulate(
                                 f"  μ̂ {d['mu_est'][0]:.3f}/{d['mu_est'][1]:.3f}")
 
             result = simulate_closed_loop(vehicle_obj, track_obj, reference, settings,
-                                          friction=profile, progress=report)
+                                          friction=profile, progress=report,
+                                          plant_vehicle=plant_obj)
         bar.update(task, description="writing", info=str(output))
         run = to_rundata(result, track_obj, vehicle_obj, seed=seed,
                          flat=manoeuvre is not None)
@@ -110,10 +130,29 @@ def simulate(
                 del key
     summary = summarise(result, track_obj, vehicle_obj) if manoeuvre is None else {
         "duration_s": float(result.samples["t_s"][-1]), "manoeuvre": manoeuvre}
+    vehicles = result.meta["vehicles"]
     summary.update(meta={k: v for k, v in result.meta.items() if k != "plant"},
-                   friction_profile=profile.describe(), written=[str(p) for p in written])
+                   friction_profile=profile.describe(), written=[str(p) for p in written],
+                   vehicle={**vehicles["model"], "source": vehicle},
+                   plant={**vehicles["plant"], "source": vehicle if plant is None else plant,
+                          "is_model": vehicles["plant_is_model"],
+                          "differs": vehicles["plant_differs"]})
     summary_path.write_text(json.dumps(summary, indent=1, default=str) + "\n")
     rows = [(k, f"{v:.4g}" if isinstance(v, float) else str(v)) for k, v in summary.items()
-            if k not in ("meta", "written")]
+            if k not in ("meta", "written", "vehicle", "plant")]
+    rows.append(("model vehicle", _identity(summary["vehicle"])))
+    rows.append(("plant (true car)", "= model" if vehicles["plant_is_model"]
+                 else _identity(summary["plant"])))
     rows.append(("written", ", ".join(str(p) for p in written) + f" + {summary_path.name}"))
     console.print(key_value_table(f"simulate {track_obj.name} · {vehicle_obj.name}", rows))
+
+
+def _identity(entry: dict) -> str:
+    """``name (sha256 12 digits)`` and, for a plant, what differs from the model."""
+    text = f"{entry['name']} ({entry['sha256'][:12]})"
+    differs = entry.get("differs")
+    if differs:
+        text += ": " + ", ".join(f"{k} {v['model']:.4g} → {v['plant']:.4g}"
+                                 if isinstance(v["model"], float) else k
+                                 for k, v in differs.items())
+    return text
