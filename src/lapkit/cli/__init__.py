@@ -12,6 +12,7 @@ import typer
 
 from lapkit import __version__
 from lapkit.cli import _threads  # noqa: F401  (before anything imports numpy)
+from lapkit.cli.calibrate_cmd import calibrate
 from lapkit.cli.ingest_cmd import info, ingest
 from lapkit.cli.reference_cmd import reference
 from lapkit.cli.replay_cmd import replay
@@ -39,6 +40,7 @@ app.command("info")(info)
 app.command("simulate")(simulate)
 app.command("replay")(replay)
 app.command("report")(report)
+app.command("calibrate")(calibrate)
 
 
 def _version(value: bool) -> None:

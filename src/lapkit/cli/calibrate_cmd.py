@@ -1,0 +1,70 @@
+"""``lapkit calibrate``: sessions → a refined vehicle TOML with its fit record."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from lapkit.cli.output import console, key_value_table
+
+
+def calibrate(
+    sessions: list[Path] = typer.Argument(..., help="Session tables from `lapkit ingest` "
+                                          "(.parquet): laps, manoeuvres, any mix."),
+    vehicle: str = typer.Option("lc500", "--vehicle", help="The vehicle to refine: a preset "
+                                "name (written as the TOML's base)."),
+    only: str = typer.Option("k,tyres", "--only", help="What to fit, comma-separated: k, "
+                             "tyres."),
+    laps: str = typer.Option(None, "--laps", help="Use only these laps, e.g. 1,2."),
+    output: Path = typer.Option(..., "-o", "--output", help="The vehicle file (.toml); "
+                                ".calibration.json and the fit figures (.png) beside it."),
+    force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
+) -> None:
+    """Fit the load-transfer constant k and the tyres per axle from logs."""
+    from lapkit.calibrate import Part, check_calibration_outputs, write_calibration
+    from lapkit.calibrate import calibrate as run
+    from lapkit.errors import InputError
+    from lapkit.ingest.session import Session
+    from lapkit.vehicle import resolve_vehicle
+    from lapkit.vehicle.params import list_presets
+
+    try:
+        parts = {Part(p.strip()) for p in only.split(",") if p.strip()}
+    except ValueError:
+        raise InputError(f"unknown part in {only!r} (known: "
+                         f"{', '.join(p.value for p in Part)})", source="--only") from None
+    if vehicle not in list_presets():
+        raise InputError("calibrate refines a preset (the TOML's base must be one): "
+                         f"{', '.join(list_presets())}", source=vehicle)
+    lap_set = None
+    if laps:
+        try:
+            lap_set = {int(v) for v in laps.split(",") if v.strip()}
+        except ValueError:
+            raise InputError(f"not a list of lap numbers: {laps!r}", source="--laps") from None
+    check_calibration_outputs(output, force=force)
+    loaded = []
+    for path in sessions:
+        s = Session.load(path)
+        if lap_set is not None:
+            keep = s.table["lap"].isin(sorted(lap_set)).to_numpy()
+            if not keep.any():
+                raise InputError(f"no lap {sorted(lap_set)} in the session", source=path)
+            s = Session(s.table[keep].reset_index(drop=True), s.laps, s.meta, s.track)
+        loaded.append((path.stem, s))
+    with console.status("calibrate: fitting"):
+        result = run(loaded, resolve_vehicle(vehicle), base=vehicle, parts=parts)
+    for why in result.skipped.values():
+        console.print(f"[yellow]note:[/] {why}")
+    paths = write_calibration(result, output, force=force)
+    rows = []
+    for fit in result.fits:
+        if fit.identified:
+            lo, hi = fit.interval_95
+            rows.append((fit.key, f"{fit.value:.5g} {fit.unit} (95 % {lo:.4g}–{hi:.4g}; "
+                                  f"prior {fit.prior:.4g})"))
+        else:
+            rows.append((fit.key, f"not identified: ≥ {fit.bound:.3f} (prior {fit.prior:.4g})"))
+    rows.append(("written", ", ".join(str(p) for p in paths.values())))
+    console.print(key_value_table(f"calibrate {vehicle} · {len(loaded)} session(s)", rows))

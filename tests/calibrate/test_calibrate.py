@@ -1,0 +1,129 @@
+"""``lapkit calibrate`` on the shipped two-lap simulator log: k and the tyres of the car the
+simulator drove (the LC 500 preset), against an independent fit of the log's true load
+transfer and against the preset; its refusals."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from lapkit.ingest.session import Session
+from tests._cli import run_main
+
+LOG = Path(__file__).resolve().parents[2] / "sample_logs" / "thw_adaptive_2laps.mcap"
+
+
+@pytest.fixture(scope="module")
+def two_laps(tmp_path_factory):
+    from lapkit.ingest import ingest
+
+    path = tmp_path_factory.mktemp("cal") / "two_laps.parquet"
+    ingest([LOG], track="thunderhill_west").write(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def calibrated(two_laps, tmp_path_factory):
+    out = tmp_path_factory.mktemp("cal-out") / "car.toml"
+    code, err = run_main("calibrate", two_laps, "-o", out)
+    assert code == 0, err
+    return out, json.loads(out.with_name("car.calibration.json").read_text())
+
+
+def _truth():
+    with LOG.open("rb") as f:  # the simulator's truth, read with mcap's reader
+        rows = [json.loads(m.data) for _, _, m in
+                make_reader(f).iter_messages(topics=["/lapkit/truth"])]
+    return {k: np.array([r[k] for r in rows], float) for k in rows[0]}
+
+
+def test_k_agrees_with_the_true_load_transfer_and_the_plant(calibrated, lc500):
+    _, meta = calibrated
+    k = meta["parameters"]["load_transfer.k_1ps"]["value"]
+    # independent: regress the plant's true dF_z on the first-order law
+    # d(dF_z)/dt = k (h/L m a_x − dF_z), from the truth topic alone (no pitch, no calibrator)
+    truth = _truth()
+    c = lc500.chassis
+    steady = c.cg_height_m / c.wheelbase_m * c.mass_kg * truth["ax_tyre_mps2"]
+    x = steady - truth["dfz_n"]
+    y = np.gradient(truth["dfz_n"], truth["t_s"])
+    k_truth = float(x @ y / (x @ x))  # measured: 2.946 1/s
+    assert k == pytest.approx(k_truth, rel=0.05)
+    assert k == pytest.approx(lc500.load_transfer.k_1ps, rel=0.10)  # the plant's k
+
+
+def test_tyres_per_axle_are_the_plants(calibrated, lc500):
+    _, meta = calibrated
+    p, t = meta["parameters"], lc500.tyres
+    truth = _truth()
+    # the log reaches the friction circle on both axles, so friction must be identified
+    assert np.percentile(truth["utilisation_front"], 99) > 0.9
+    assert np.percentile(truth["utilisation_rear"], 99) > 0.9
+    for axle in ("front", "rear"):
+        stiffness = p[f"tyres.cornering_stiffness_{axle}_npr"]["value"]
+        assert stiffness == pytest.approx(getattr(t, f"cornering_stiffness_{axle}_npr"),
+                                          rel=0.10)
+        mu = p[f"tyres.mu_{axle}"]
+        assert mu["identified"]
+        assert mu["value"] == pytest.approx(getattr(t, f"mu_{axle}"), abs=0.03)
+        assert mu["value"] == pytest.approx(np.median(truth[f"mu_{axle}"]), abs=0.03)
+
+
+def test_the_vehicle_file_overrides_only_what_was_fitted(calibrated, lc500):
+    out, meta = calibrated
+    data = tomllib.loads(out.read_text())
+    assert data["base"] == "lc500"
+    assert set(data) == {"base", "name", "load_transfer", "tyres"}
+    assert data["load_transfer"]["k_1ps"] == pytest.approx(
+        meta["parameters"]["load_transfer.k_1ps"]["value"], rel=1e-5)
+    assert "# " in out.read_text().split("k_1ps =")[0].rsplit("\n", 2)[-2]  # commented
+    for fig in meta["figures"]:
+        assert out.with_name(fig["file"]).stat().st_size > 10_000
+    code, err = run_main("vehicle", "show", out)  # it works as --vehicle
+    assert code == 0, err
+    from lapkit.vehicle import resolve_vehicle
+
+    car = resolve_vehicle(str(out))
+    assert car.chassis == lc500.chassis  # untouched sections come from the base
+    assert car.tyres.mu_front == pytest.approx(data["tyres"]["mu_front"])
+
+
+def test_missing_signals_are_said_and_the_rest_fitted(two_laps, tmp_path):
+    s = Session.load(two_laps)
+    no_pitch = tmp_path / "no_pitch.parquet"
+    Session(s.table.drop(columns=["pitch_rad"]), s.laps, s.meta, s.track).write(no_pitch)
+    out = tmp_path / "a.toml"
+    code, err = run_main("calibrate", no_pitch, "-o", out)
+    assert code == 0, err
+    meta = json.loads(out.with_name("a.calibration.json").read_text())
+    assert "load_transfer.k_1ps" not in meta["parameters"]
+    assert meta["not_fitted"]["k"].startswith("no pitch channel (pitch_rad) in no_pitch")
+    # a straight only (the main straight, |a_y| small): no cornering to fit tyres on
+    tab = s.table
+    straight = tab[(tab["s_m"] > 30) & (tab["s_m"] < 200)].reset_index(drop=True)
+    path = tmp_path / "straight.parquet"
+    Session(straight, s.laps, s.meta, s.track).write(path)
+    code, err = run_main("calibrate", path, "--only", "tyres", "-o", tmp_path / "b.toml")
+    assert code == 2 and err.count("\n") == 1
+    assert "nothing was fitted: tyres not fitted: the sessions corner at |a_y| > 0.3 g for" \
+        in err
+    assert not list(tmp_path.glob("b*"))  # no half-written vehicle file
+
+
+def test_bad_input_is_one_line(two_laps, tmp_path):
+    not_session = tmp_path / "x.parquet"
+    not_session.write_text("not parquet")
+    not_session.with_suffix(".json").write_text("{}")
+    code, err = run_main("calibrate", not_session, "-o", tmp_path / "c.toml")
+    assert code == 2 and err.count("\n") == 1 and "not a Parquet table" in err
+    code, err = run_main("calibrate", two_laps, "--only", "k,brakes", "-o", tmp_path / "c.toml")
+    assert code == 2 and "unknown part" in err
+    code, err = run_main("calibrate", two_laps, "-o", tmp_path / "c.json")
+    assert code == 2 and "must end in .toml" in err
+    code, err = run_main("calibrate", two_laps, "--laps", "9", "-o", tmp_path / "c.toml")
+    assert code == 2 and "no lap [9]" in err
