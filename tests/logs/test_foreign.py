@@ -17,6 +17,16 @@ FOREIGN = Path(__file__).resolve().parents[1] / "data" / "foreign"
 SERVICES_MCAP = FOREIGN / "rosbag2" / "topics_and_services.mcap"
 
 
+@pytest.fixture(scope="module")
+def short(track, tmp_path_factory):
+    """8 s of a synthetic run on the track in every format (quicker to rewrite than 80 s)."""
+    from lapkit.logs import write_all
+    from lapkit.logs.synthetic import make_run
+
+    run = make_run(track, duration_s=8.0, seed=4).run
+    return write_all(tmp_path_factory.mktemp("short") / "run", run)
+
+
 def mcap_counts(path):
     """Messages per topic, from mcap's own reader (summary statistics)."""
     from mcap.reader import make_reader
@@ -102,13 +112,13 @@ def bag_folder(storage, folder):
     return folder
 
 
-def test_service_channel_in_a_car_log_does_not_stop_ingest(written, track, tmp_path):
+def test_service_channel_in_a_car_log_does_not_stop_ingest(short, track, tmp_path):
     """lapkit's own MCAP with the foreign file's service-event channel spliced in."""
-    out = with_service_channel(written["mcap"], tmp_path / "with_service.mcap")
+    out = with_service_channel(short["mcap"], tmp_path / "with_service.mcap")
     log = read_log(out)
     assert log.topics["/add_two_ints/_service_event"].count == 6
     assert log.message_count == sum(mcap_counts(out).values())
-    ref = ingest([written["mcap"]], track=track)
+    ref = ingest([short["mcap"]], track=track)
     s = ingest([out], track=track)
     assert any("/add_two_ints/_service_event" in w for w in s.meta["warnings"])
     a = s.table.select_dtypes("number").to_numpy(float)
@@ -163,11 +173,11 @@ def test_rosbag2_talker_bags_whose_qos_differ_are_read(folder, storage):
     assert any("read the storage file(s) directly: 20 messages" in w for w in log.warnings)
 
 
-def test_lapkit_bag_with_other_qos_in_metadata_gives_the_same_session(written, track, tmp_path):
+def test_lapkit_bag_with_other_qos_in_metadata_gives_the_same_session(short, track, tmp_path):
     import shutil
 
     bag = tmp_path / "qos_ros2"
-    shutil.copytree(written["ros2_sqlite3"], bag)
+    shutil.copytree(short["ros2_sqlite3"], bag)
     meta = bag / "metadata.yaml"
     qos = ('"- history: 3\\n  depth: 0\\n  reliability: 1\\n  durability: 2\\n  deadline:\\n'
            '    sec: 0\\n    nsec: 0\\n  lifespan:\\n    sec: 0\\n    nsec: 0\\n  liveliness: 1'
@@ -178,9 +188,9 @@ def test_lapkit_bag_with_other_qos_in_metadata_gives_the_same_session(written, t
     meta.write_text(text.replace("offered_qos_profiles: []", f"offered_qos_profiles: {qos}"))
     rows = storage_messages(next(bag.glob("*.db3")))
     log = read_log(bag)
-    assert log.message_count == len(rows) > 50_000
+    assert log.message_count == len(rows) > 5_000
     assert any("read the storage file(s) directly" in w for w in log.warnings)  # it did differ
-    ref = ingest([written["ros2_sqlite3"]], track=track)
+    ref = ingest([short["ros2_sqlite3"]], track=track)
     s = ingest([bag], track=track)
     np.testing.assert_array_equal(s.table.select_dtypes("number").to_numpy(float),
                                   ref.table.select_dtypes("number").to_numpy(float))
@@ -263,12 +273,12 @@ def test_rosbag2_folder_with_service_events(tmp_path, cli):
     assert "cannot parse the message definition of example_interfaces/srv/AddTwoInts_Event" in w
 
 
-def test_lapkit_rosbag2_with_a_service_channel_gives_the_same_session(written, track,
+def test_lapkit_rosbag2_with_a_service_channel_gives_the_same_session(short, track,
                                                                       tmp_path):
-    (storage,) = written["ros2_mcap"].glob("*.mcap")
+    (storage,) = short["ros2_mcap"].glob("*.mcap")
     merged = with_service_channel(storage, tmp_path / "merged.mcap")
     folder = bag_folder(merged, tmp_path / "car_ros2mcap")
-    ref = ingest([written["ros2_mcap"]], track=track)
+    ref = ingest([short["ros2_mcap"]], track=track)
     s = ingest([folder], track=track)
     assert s.meta["sources"][0]["messages"] == sum(mcap_counts(merged).values())
     np.testing.assert_array_equal(s.table.select_dtypes("number").to_numpy(float),
@@ -284,7 +294,7 @@ def test_a_bag_cut_short_is_one_line(written, tmp_path, cli):
 
 
 # ----------------------------------------------------- one topic from two publishers (ROS 1)
-def test_a_topic_in_two_connections_is_one_topic(written, track, tmp_path):
+def test_a_topic_in_two_connections_is_one_topic(short, track, tmp_path):
     """/can/rx from two publishers (two ROS 1 connections, frames alternating): one topic with
     every frame in time order, the same session as the one-publisher bag."""
     from rosbags.highlevel import AnyReader
@@ -294,7 +304,7 @@ def test_a_topic_in_two_connections_is_one_topic(written, track, tmp_path):
 
     store = msgdefs.typestore_ros1()
     bag = tmp_path / "two_publishers.bag"
-    with AnyReader([written["bag"]], default_typestore=store) as reader, Writer(bag) as w:
+    with AnyReader([short["bag"]], default_typestore=store) as reader, Writer(bag) as w:
         conns = {}
         for c in reader.connections:
             conns[c.id] = [w.add_connection(c.topic, c.msgtype, typestore=store,
@@ -306,10 +316,10 @@ def test_a_topic_in_two_connections_is_one_topic(written, track, tmp_path):
         assert sum(1 for c in reader.connections if c.topic == "/can/rx") == 2
         frames = sum(c.msgcount for c in reader.connections if c.topic == "/can/rx")
     log = read_log(bag)
-    assert log.topics["/can/rx"].count == frames == read_log(written["bag"]).topics[
+    assert log.topics["/can/rx"].count == frames == read_log(short["bag"]).topics[
         "/can/rx"].count
     assert np.all(np.diff(log.topics["/can/rx"].log_time_ns) >= 0)
-    ref = ingest([written["bag"]], track=track)
+    ref = ingest([short["bag"]], track=track)
     s = ingest([bag], track=track)
     np.testing.assert_array_equal(s.table.select_dtypes("number").to_numpy(float),
                                   ref.table.select_dtypes("number").to_numpy(float))
