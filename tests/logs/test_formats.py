@@ -64,6 +64,10 @@ def test_can_logs_read_with_python_can(tmp_path, synthetic, suffix):
     assert len(msgs) == ref.t_ns.size
     assert [m.arbitration_id for m in msgs[:20]] == ref.frame_id[:20].tolist()
     assert bytes(msgs[7].data) == bytes(ref.data[7][: ref.dlc[7]])
+    # absolute times as written (the run starts 1 ms past a second: python-can's ASC header
+    # would say .1 = 100 ms unpadded)
+    assert ref.t_ns[0] % 1_000_000_000 == 1_000_000
+    np.testing.assert_allclose([m.timestamp for m in msgs], ref.t_ns * 1e-9, rtol=0, atol=2e-6)
     log = read_log(p)
     assert log.topics["can"].count == ref.t_ns.size
 

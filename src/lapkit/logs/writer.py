@@ -535,9 +535,24 @@ def write_can_log(path: str | Path, run: RunData, *, force: bool = False, dbc=No
                     dlc=dlc, data=bytes(data[:dlc]), channel=channel))
         finally:
             writer.stop()
+        if suffix == ".asc":
+            _pad_asc_milliseconds(tmp_s)
         if tmp_s != tmp:
             os.replace(tmp_s, tmp)
     return target
+
+
+def _pad_asc_milliseconds(path: Path) -> None:
+    """python-can's ASCWriter writes the header times' milliseconds unpadded (1 ms as ``.1``),
+    which its reader (and CANoe) take as 100 ms: every frame of a run starting 1–99 ms past a
+    second would be read back shifted. Pad them to three digits."""
+    import re
+
+    text = path.read_text()
+    fixed = re.sub(r"^((?:date|Begin Triggerblock) .*?\d\d:\d\d:\d\d)\.(\d{1,2})(?=\D)",
+                   lambda m: f"{m[1]}.{int(m[2]):03d}", text, count=2, flags=re.MULTILINE)
+    if fixed != text:
+        path.write_text(fixed)
 
 
 def write_log(path: str | Path, run: RunData, *, force: bool = False, **kwargs: Any) -> Path:
