@@ -49,8 +49,8 @@ def ingest(
                   f"{m['duration_s']:.1f} s, nav from {m['nav']['source']}, "
                   f"{len(session.laps)} complete lap(s); sidecar {sidecar}")
     for sp in m.get("can", {}).get("sources", []):
-        console.print(f"  CAN {sp['source']}: {sp['frames']} frames, "
-                      f"{100 * sp['nav_cover_fraction']:.1f} % of the navigation's time span")
+        console.print(f"  CAN {sp['source']}: {sp['frames']} frames over "
+                      f"{100 * sp['nav_cover_fraction']:.1f} % of the navigation's time")
     for _, lap in session.laps.iterrows():
         console.print(f"  lap {int(lap['lap'])}: {lap['lap_time_s']:.3f} s")
     for w in m["warnings"]:
