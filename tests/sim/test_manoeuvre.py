@@ -57,3 +57,22 @@ def test_manoeuvre_log_has_pitch_and_truth(steps, lc500, tmp_path):
             row = json.loads(msg.data)
     assert truth == pytest.approx(run.n / 5, abs=1)
     assert {"dfz_n", "fz_fl_n", "mu_front", "speed_mps"} <= set(row)
+
+
+def test_default_plant_is_the_vehicle_numbers_unchanged(steps, lc500):
+    """Without ``plant_vehicle`` the plant is the vehicle: the same car in the metadata and
+    the numbers of the steps manoeuvre recorded before the plant could differ from the model
+    (dF_z in the first brake step and in the largest, the speed and distance at the end)."""
+    from lapkit.reference.build import vehicle_hash
+
+    v = steps.meta["vehicles"]
+    assert v["plant_is_model"] and v["plant_differs"] == {}
+    assert v["plant"] == v["model"] == {"name": "lc500", "sha256": vehicle_hash(lc500)}
+    assert steps.plant_vehicle is lc500
+    s = steps.samples
+    i, j = np.searchsorted(s["t_s"], 10.0), np.searchsorted(s["t_s"], 30.0)
+    assert (s["t_s"][i], s["t_s"][j]) == (10.0, 30.0)
+    assert s["dfz_n"][i] == pytest.approx(-1147.6736938179997, rel=1e-9)
+    assert s["dfz_n"][j] == pytest.approx(-3149.0222231739235, rel=1e-9)
+    assert s["vx_mps"][-1] == pytest.approx(17.68653423886164, rel=1e-9)
+    assert s["s_m"][-1] == pytest.approx(1206.0152378396363, rel=1e-9)
