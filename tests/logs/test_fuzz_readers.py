@@ -116,3 +116,30 @@ def test_can_frame_time_beyond_int64_is_skipped(tmp_path):
     assert log.topics["can"].columns["id"].tolist() == [0x123]
     assert log.topics["can"].log_time_ns.tolist() == [1_700_000_000_000_000_000]
     assert "1 frames with impossible timestamps" in log.warnings[0]
+
+
+def test_python_can_log_lines_become_one_warning(tmp_path, cli):
+    """A BLF object with an unknown header version: python-can logs a line to stderr through
+    ``logging``; it is one warning naming the file, and the frame count is checked."""
+    import struct
+
+    import can
+
+    p = tmp_path / "v0.blf"
+    w = can.BLFWriter(str(p), compression_level=0)
+    for i in range(3):
+        w.on_message_received(can.Message(timestamp=1_700_000_000 + i * 0.01,
+                                          arbitration_id=0x123, data=bytes([i] * 8),
+                                          is_extended_id=False))
+    w.stop()
+    b = bytearray(p.read_bytes())
+    objects = [i for i in range(len(b)) if b[i:i + 4] == b"LOBJ"]  # container, 3 frames
+    assert len(objects) == 4
+    struct.pack_into("<H", b, objects[2] + 6, 0)  # the second frame's header version
+    p.write_bytes(bytes(b))
+    log = read_log(p)
+    assert log.message_count == 2
+    assert log.warnings[0] == f"{p}: python-can: Unknown object header version (0)"
+    assert "header states 3 objects, 2 CAN frames read" in log.warnings[1]
+    code, _, err = cli("info", p)
+    assert code == 0 and err == ""

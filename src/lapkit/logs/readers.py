@@ -24,6 +24,7 @@ import hashlib
 import heapq
 import io
 import json
+import logging
 import os
 import re
 import shutil
@@ -530,6 +531,29 @@ def _can_reader(path: Path, fmt: str):
     return None
 
 
+class _LibraryLog(logging.Handler):
+    """Collects what a library logs while it reads a file (python-can warns of unknown BLF
+    objects through ``logging``), so that it becomes one warning naming the file instead of
+    stray lines on stderr."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(logging.WARNING)
+        self.logger = logging.getLogger(name)
+        self.records: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.records.append(record.getMessage())
+
+    def __enter__(self) -> _LibraryLog:
+        self.logger.addHandler(self)
+        self._propagate, self.logger.propagate = self.logger.propagate, False
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.logger.removeHandler(self)
+        self.logger.propagate = self._propagate
+
+
 def read_can_log(path: Path, progress: Progress | None = None) -> RawLog:
     """CAN log file (format by content: :data:`CAN_FORMATS`, plain or gzip-compressed) ->
     topic ``can`` with the columns of ``can_msgs/Frame``.
@@ -557,7 +581,9 @@ def read_can_log(path: Path, progress: Progress | None = None) -> RawLog:
     reader = None
     failure: Exception | None = None
     skipped: list[int] = []
+    library = _LibraryLog("can")
     try:
+        library.__enter__()
         reader = _can_reader(path, fmt)
         if reader is None:
             frames, skipped = _candump_ta(path)
@@ -588,8 +614,13 @@ def read_can_log(path: Path, progress: Progress | None = None) -> RawLog:
                            source=path) from e
         failure = e
     finally:
+        library.__exit__()
         if reader is not None:
             reader.stop()
+    if library.records:
+        log.warnings.append(f"{path}: python-can: {library.records[0]}"
+                            + (f" (and {len(library.records) - 1} more)"
+                               if len(library.records) > 1 else ""))
     if skipped:
         log.stats["unparsed_lines"] = len(skipped)
         log.warnings.append(f"{path}: {len(skipped)} lines are not candump frames, skipped "
