@@ -144,7 +144,10 @@ def simulate(
     rows.append(("plant (true car)", "= model" if vehicles["plant_is_model"]
                  else _identity(summary["plant"])))
     rows.append(("written", ", ".join(str(p) for p in written) + f" + {summary_path.name}"))
-    console.print(key_value_table(f"simulate {track_obj.name} · {vehicle_obj.name}", rows))
+    title = f"simulate {track_obj.name} · {vehicle_obj.name}"
+    if not vehicles["plant_is_model"]:
+        title += f" (plant {plant_obj.name})"
+    console.print(key_value_table(title, rows))
 
 
 def _identity(entry: dict) -> str:
