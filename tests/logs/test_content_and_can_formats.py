@@ -169,6 +169,6 @@ def test_gzip_compressed_asc(synthetic, written, tmp_path):
     assert log.format == "can-asc"
     got, expected = lapkit_frames(log), candump_frames(written["candump"])
     assert [g[1:] for g in got] == [e[1:] for e in expected]
-    t = np.array([g[0] for g in got])
-    np.testing.assert_allclose(t - t[0], np.array([e[0] for e in expected]) - expected[0][0],
-                               atol=1e-6)
+    # absolute times; float64 at 1.7e9 s resolves 0.24 µs, ASC stores µs after the header
+    np.testing.assert_allclose([g[0] for g in got], [e[0] for e in expected], rtol=0,
+                               atol=2e-6)
