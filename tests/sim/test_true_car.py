@@ -170,6 +170,23 @@ def test_friction_profiles_scale_the_plant_friction(wet, tmp_path):
     assert load_profile(str(table), wet, 300.0).at(50.0) == pytest.approx((0.75, 0.75))
 
 
+@pytest.mark.parametrize("content, expected", [
+    ("s_m = [0, 100]\nmu = [1.0, 0.9]\nscale = [1.0, 0.9]\n", "not both"),
+    ("s_m = [0, 100]\nmu_frnt = [1.0, 0.9]\nmu = [1.0, 0.9]\n", "unknown key(s) mu_frnt"),
+    ("s_m = [0, 100]\nscale = [1.0, 0.0]\n", "scale factors must be > 0"),
+    ("s_m = [0, 100]\nscale = [1.0, 4.0]\n", "(0.05, 3]"),
+    ("s_m = [0, 100]\n", "needs s_m and mu or scale"),
+])
+def test_bad_friction_table_is_one_line(tmp_path, wet, content, expected):
+    from lapkit.errors import InputError
+
+    table = tmp_path / "bad_profile.toml"
+    table.write_text(content)
+    with pytest.raises(InputError) as err:
+        load_profile(str(table), wet, 300.0)
+    assert expected in str(err.value) and "\n" not in str(err.value)
+
+
 PLANT_TOML = """base = "lc500"
 name = "lc500-wet"
 
