@@ -39,7 +39,7 @@ def test_same_clock_is_reported_without_a_warning(written, track, tmp_path):
     assert s.meta["warnings"] == []
 
 
-@pytest.mark.parametrize("shift_s", [3.0, -30.0])
+@pytest.mark.parametrize("shift_s", [3.0, -30.0, 18.0])
 def test_partial_overlap_is_a_warning_with_the_offset(written, track, tmp_path, shift_s):
     log, first, last = shifted_candump(written["candump"], tmp_path / "shifted.log", shift_s)
     a, b = nav_span(written["ncom"])
@@ -50,6 +50,7 @@ def test_partial_overlap_is_a_warning_with_the_offset(written, track, tmp_path, 
     (w,) = s.meta["warnings"]
     assert f"{100 * cover:.1f} % of the navigation's" in w
     assert f"its clock looks {shift_s:+.2f} s off" in w
+    assert ("18 s is GPS − UTC" in w) == (shift_s == 18.0)
     # the CAN columns are NaN exactly where the shifted log has no frame (wheel speeds at
     # 50 Hz, held 0.5 s at most)
     t = s.table["unix_time_s"].to_numpy()
@@ -65,6 +66,7 @@ def test_no_overlap_is_one_line_naming_the_offset(written, tmp_path, cli):
     code, _, err = cli("ingest", written["ncom"], log, "--track", "thunderhill_west", "-o", out)
     assert code == 2 and err.count("\n") == 1
     assert "hour.log does not overlap the navigation in time" in err
-    assert "its clock looks +3600.00 s off" in err
+    assert "its clock looks +3600.00 s off (both ends shifted alike; +1 h: a logger on local " \
+           "time?)" in err
     assert "required channels missing" not in err
     assert not out.exists()

@@ -504,7 +504,8 @@ def _time_overlap(spans: list[dict[str, Any]], grid: np.ndarray, warnings: list[
         sp.update(overlap_s=overlap, nav_cover_fraction=overlap / span,
                   start_offset_s=a - nav_a, end_offset_s=b - nav_b)
         da, db_ = a - nav_a, b - nav_b
-        shift = (f"; its clock looks {da:+.2f} s off (both ends shifted alike)"
+        shift = (f"; its clock looks {da:+.2f} s off (both ends shifted alike"
+                 f"{_offset_cause(da)})"
                  if abs(da - db_) < max(0.5, 0.02 * span) and abs(da) > 0.1 else "")
         where = (f"CAN {da:+.2f} s from the navigation's start, {db_:+.2f} s from its end, "
                  f"navigation {nav_a:.3f}–{nav_b:.3f} UNIX s")
@@ -516,6 +517,19 @@ def _time_overlap(spans: list[dict[str, Any]], grid: np.ndarray, warnings: list[
                             f"the navigation's {span:.1f} s ({where}){shift}; CAN columns "
                             "are NaN outside it")
     return apart
+
+
+def _offset_cause(offset_s: float) -> str:
+    """A likely reason for a clock offset: GPS − UTC leap seconds, or whole hours (a time
+    zone)."""
+    from lapkit.logs.ncom import GPS_LEAP_S
+
+    if abs(abs(offset_s) - GPS_LEAP_S) < 0.5:
+        return f"; {GPS_LEAP_S} s is GPS − UTC: one clock in GPS time, the other in UTC?"
+    hours = round(offset_s / 3600)
+    if hours and abs(offset_s - 3600 * hours) < 60:
+        return f"; {hours:+d} h: a logger on local time?"
+    return ""
 
 
 def _on_track_distance(x: np.ndarray, y: np.ndarray, ok: np.ndarray, on: np.ndarray,
