@@ -34,14 +34,16 @@ class Calibration:
         for name, p in self.meta["parameters"].items():
             lo, hi = (p.get("interval_95") or [math.nan, math.nan])[:2]
             rows.append([name, p.get("value"), p.get("unit", ""), lo, hi, p.get("prior"),
-                         p.get("residual_rms"), p.get("samples"), len(p.get("segments", [])),
-                         p.get("note", "")])
+                         p.get("residual_rms"), p.get("samples"), len(p.get("segments", []))])
+        notes = [f"{name}: {p['note']}" for name, p in self.meta["parameters"].items()
+                 if p.get("note")]
+        notes += [str(v) for v in self.meta.get("not_fitted", {}).values()]
         return Table("Calibrated parameters", ["parameter", "value", "unit", "95 % low",
                                                "95 % high", "prior", "residual RMS",
-                                               "samples", "segments", "note"],
-                     rows, ["", ".4g", "", ".4g", ".4g", ".4g", ".3g", "", "", ""],
-                     note=f"From {self.path.name} (base vehicle "
-                          f"{self.meta.get('base', '?')}).", key="calibration")
+                                               "samples", "segments"],
+                     rows, ["", ".4g", "", ".4g", ".4g", ".4g", ".3g", "", ""],
+                     note=f"From {self.path.name} (base vehicle {self.meta.get('base', '?')})"
+                          ". " + "; ".join(notes), key="calibration")
 
     def figures(self) -> list[FigureItem]:
         import matplotlib.image as mpimg
