@@ -20,7 +20,9 @@ def _progress() -> Progress:
 def ingest(
     logs: list[Path] = typer.Argument(..., help="Log files/folders: .mcap, .bag, ROS 2 bag "
                                       "folder, .ncom, .log/.asc/.blf (any mix)."),
-    track: str = typer.Option(..., "--track", help="Track name (see `lapkit track list`)."),
+    track: str | None = typer.Option(None, "--track", help="Track name or file (see `lapkit "
+                                     "track list`); `flat` or none: a log on no track (a "
+                                     "local plane at the first fix, no s/e/laps)."),
     dbc: Path | None = typer.Option(None, "--dbc", help="DBC for CAN (default: lapkit's)."),
     mapping: Path | None = typer.Option(None, "--mapping", help="TOML channel mapping."),
     rate: float = typer.Option(100.0, "--rate", help="Resample rate, Hz."),
@@ -45,9 +47,11 @@ def ingest(
                              cutoff_hz=cutoff_hz, progress=cb)
     table_path, sidecar = session.write(output, force=force)
     m = session.meta
+    where = (m["frame"].split(":")[0] if getattr(session.track, "flat", False)
+             else f"{len(session.laps)} complete lap(s)")
     console.print(f"[bold]{table_path}[/]: {m['rows']} rows at {m['rate_hz']:g} Hz, "
                   f"{m['duration_s']:.1f} s, nav from {m['nav']['source']}, "
-                  f"{len(session.laps)} complete lap(s); sidecar {sidecar}")
+                  f"{where}; sidecar {sidecar}")
     for sp in m.get("can", {}).get("sources", []):
         console.print(f"  CAN {sp['source']}: {sp['frames']} frames over "
                       f"{100 * sp['nav_cover_fraction']:.1f} % of the navigation's time")

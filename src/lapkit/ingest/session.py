@@ -9,6 +9,7 @@ accelerations, projects on the track and splits laps. See ``docs/logs.md`` for t
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -88,6 +89,8 @@ class Session:
     def partial_times(self, turn_from: str | float, turn_to: str | float) -> pd.DataFrame:
         """Time between two turns (names of the track's list, or arc lengths in m) for every
         pass, e.g. ``session.partial_times("T2", "T9")``."""
+        if getattr(self.track, "flat", False):
+            raise InputError("a flat-plane session has no track: no turns to time between")
         a = lapmod.resolve_turn(self.track.name, turn_from)
         b = lapmod.resolve_turn(self.track.name, turn_to)
         return lapmod.partial_times(self.table["t_s"].to_numpy(),
@@ -123,14 +126,28 @@ class Session:
         if missing or "track" not in meta:
             what = ", ".join(missing) if missing else "the sidecar's 'track'"
             raise InputError(f"not a lapkit session table (missing {what})", source=target)
+        from lapkit.track.flat import FLAT_NAME, FlatPlane, is_flat
+
+        laps = pd.DataFrame(meta.get("laps", []))
+        if meta["track"] == FLAT_NAME:
+            if track is not None and not is_flat(track):
+                raise InputError("a flat-plane session (ingested on no track) has no s to "
+                                 "put on a track: ingest the log again with --track NAME",
+                                 source=target)
+            o = meta.get("origin") or {}
+            plane = FlatPlane(tuple(float(o.get(k, math.nan)) for k in (
+                "origin_lat_deg", "origin_lon_deg", "origin_alt_m")))
+            return cls(table=table, laps=laps, meta=meta, track=plane)
         if track is None:
             track = meta.get("track_source") or meta["track"]
+        elif isinstance(track, str) and is_flat(track):
+            raise InputError(f"session was projected on track {meta['track']!r}, not on a "
+                             "flat plane", source=target)
         trk = load_track(track) if isinstance(track, str | Path) else track
         if abs(trk.length_m - float(meta.get("track_length_m", trk.length_m))) > 1e-3:
             raise InputError(f"session was projected on a track of length "
                              f"{meta['track_length_m']:.1f} m, {trk.name!r} is "
                              f"{trk.length_m:.1f} m", source=target)
-        laps = pd.DataFrame(meta.get("laps", []))
         return cls(table=table, laps=laps, meta=meta, track=trk)
 
     def write(self, path: str | Path, *, force: bool = False) -> tuple[Path, Path]:
@@ -290,28 +307,37 @@ def _topic_summary(logs: list[RawLog]) -> str:
 def ingest(
     paths: Sequence[str | Path],
     *,
-    track: str | Any,
+    track: str | Any | None = None,
     dbc: str | Path | None = None,
     mapping: str | Path | dict[str, Any] | None = None,
     rate_hz: float = 100.0,
     cutoff_hz: float = 9.0,
     progress: Callable[[int, int], None] | None = None,
 ) -> Session:
-    """Read ``paths`` (any mix of supported logs) into one :class:`Session`."""
+    """Read ``paths`` (any mix of supported logs) into one :class:`Session`.
+
+    ``track`` is a track name, file or :class:`lapkit.track.Track`; ``"flat"`` or None: the
+    log is on no track (a calibration pad), positions go on a local plane at the first valid
+    fix (:class:`lapkit.track.flat.FlatPlane`) and there is no s, e, Δφ or lap (NaN).
+    """
     from lapkit.track import load_track
+    from lapkit.track.flat import FLAT_NAME, is_flat
     from lapkit.track.geodesy import enu_to_geodetic, geodetic_to_enu
 
     if not paths:
         raise InputError("no log given")
     if rate_hz <= 0:
         raise InputError(f"rate must be > 0 Hz, got {rate_hz}", source="--rate")
-    trk = load_track(track) if isinstance(track, str) else track
+    flat = is_flat(track)
+    trk = None if flat else load_track(track) if isinstance(track, str | Path) else track
     mp = mapping if isinstance(mapping, dict) else load_mapping(mapping)
     db = load_dbc(dbc)
     logs = [read_log(p, progress) for p in paths]
     meta: dict[str, Any] = {
-        "lapkit_version": __version__, "track": trk.name, "track_length_m": trk.length_m,
-        "track_source": _track_source(track, trk),
+        "lapkit_version": __version__,
+        **({"track": FLAT_NAME, "track_length_m": None, "track_source": FLAT_NAME} if flat
+           else {"track": trk.name, "track_length_m": trk.length_m,
+                 "track_source": _track_source(track, trk)}),
         "rate_hz": rate_hz, "cutoff_hz": cutoff_hz,
         "filter": "4th-order Butterworth low-pass, forward-backward (scipy sosfiltfilt)",
         "dbc": str(dbc) if dbc is not None else "lapkit_lc500 (shipped)",
@@ -381,12 +407,22 @@ def ingest(
     cols.update(_true_friction(logs, grid, max_gap))
 
     # ---- derived
-    md_ = trk.metadata
-    if "origin_lat_deg" not in md_:
-        raise InputError("track has no geodetic origin; cannot place GNSS positions on it",
-                         source=trk.name)
-    origin = (md_["origin_lat_deg"], md_["origin_lon_deg"], md_.get("origin_alt_m", 0.0))
-    if pos_key == "x_m":  # odometry positions in the track's ENU frame -> lat/lon/alt
+    if flat:
+        trk = _flat_plane(cols, pos_key, grid, meta, where=", ".join(str(p) for p in paths))
+        origin = trk.origin
+    else:
+        md_ = trk.metadata
+        if "origin_lat_deg" not in md_:
+            raise InputError("track has no geodetic origin; cannot place GNSS positions on "
+                             "it", source=trk.name)
+        origin = (md_["origin_lat_deg"], md_["origin_lon_deg"], md_.get("origin_alt_m", 0.0))
+    if pos_key == "x_m" and flat:  # odometry in an unknown map frame: moved to the first fix
+        sx, sy, sz = trk.shift_m
+        x, y = cols["x_m"] - sx, cols["y_m"] - sy
+        z = cols["z_m"] - sz if "z_m" in cols else np.zeros(grid.shape)
+        nan = np.full(grid.shape, np.nan)
+        cols.update(lat_rad=nan, lon_rad=nan.copy(), alt_m=nan.copy())
+    elif pos_key == "x_m":  # odometry positions in the track's ENU frame -> lat/lon/alt
         x, y = cols["x_m"], cols["y_m"]
         z = cols.get("z_m", np.zeros(grid.shape))
         lat, lon, alt = enu_to_geodetic(x, y, z, *origin)
@@ -426,11 +462,14 @@ def ingest(
     gap = np.zeros(grid.shape, dtype=bool)
     for a, b in rep.gaps:
         gap |= (grid > a) & (grid < b)
-    gap |= ~np.isfinite(cols["lat_rad"])
+    gap |= ~np.isfinite(cols["lat_rad"] if not (flat and pos_key == "x_m") else x)
     cols["gnss_gap"] = gap
     status = cols.get("nav_status", np.full(grid.shape, 4.0))
     cols["nav_valid"] = ~gap & (status == 4)
     meta["gnss_dropouts"] = _runs(grid - t0, gap)
+
+    if flat:
+        return _flat_session(cols, grid, t0, meta, trk)
 
     # ---- track
     ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(cols["course_rad"])
@@ -473,6 +512,12 @@ def ingest(
     meta["sectors_m"] = sectors
     meta["laps"] = laps.to_dict(orient="records")
 
+    return _session(cols, laps, grid, t0, meta, trk)
+
+
+def _session(cols: dict[str, np.ndarray], laps: pd.DataFrame, grid: np.ndarray, t0: float,
+             meta: dict[str, Any], trk: Any) -> Session:
+    """The table of ``cols`` in the schema's order, its column record, rows and span."""
     order_cols = [c for c in SCHEMA if c in cols] + [c for c in cols if c not in SCHEMA]
     table = pd.DataFrame({c: cols[c] for c in order_cols})
     table["lap"] = table["lap"].astype("Int64")
@@ -483,6 +528,51 @@ def ingest(
     meta["duration_s"] = float(grid[-1] - t0)
     meta["t0_unix_s"] = t0
     return Session(table=table, laps=laps, meta=meta, track=trk)
+
+
+#: the columns a session on a flat plane has as NaN (there is no centreline)
+TRACK_COLUMNS = ("s_m", "e_m", "dphi_rad", "s_unwrapped_m", "lap", "lap_distance_m")
+
+
+def _flat_plane(cols: dict[str, np.ndarray], pos_key: str, grid: np.ndarray,
+                meta: dict[str, Any], *, where: str):
+    """The flat plane of a session on no track: ENU about its first valid fix (finite
+    position, nav status 4), recorded in the sidecar (``frame``, ``origin``)."""
+    from lapkit.track.flat import FlatPlane
+
+    keys = ("lat_rad", "lon_rad") if pos_key == "lat_rad" else ("x_m", "y_m")
+    good = np.isfinite(cols[keys[0]]) & np.isfinite(cols[keys[1]])
+    if "nav_status" in cols:
+        good &= cols["nav_status"] == 4
+    if not good.any():
+        raise InputError("no valid position (finite, nav status 4) to place the local plane "
+                         "at", source=where)
+    i = int(np.argmax(good))
+    alt = cols.get("alt_m" if pos_key == "lat_rad" else "z_m", np.zeros(grid.shape))[i]
+    alt = float(alt) if np.isfinite(alt) else 0.0
+    if pos_key == "lat_rad":
+        plane = FlatPlane((float(np.degrees(cols["lat_rad"][i])),
+                           float(np.degrees(cols["lon_rad"][i])), alt))
+        frame, origin = plane.frame, dict(plane.metadata)
+    else:  # the OxTS driver's map frame, whose geodetic origin the log does not give
+        plane = FlatPlane((math.nan, math.nan, math.nan),
+                          shift_m=(float(cols["x_m"][i]), float(cols["y_m"][i]), alt))
+        frame = ("local plane at the first fix: the Odometry pose's map frame moved to the "
+                 f"first valid position ({plane.shift_m[0]:.3f}, {plane.shift_m[1]:.3f}, "
+                 f"{alt:.3f} m in it); no geodetic origin, lat/lon NaN")
+        origin = None
+    meta.update(frame=frame, origin=origin, origin_t_s=float(grid[i] - grid[0]))
+    return plane
+
+
+def _flat_session(cols: dict[str, np.ndarray], grid: np.ndarray, t0: float,
+                  meta: dict[str, Any], plane: Any) -> Session:
+    """A session on a flat plane: no s, e, Δφ, laps or turns (NaN columns, empty lists)."""
+    nan = np.full(grid.shape, np.nan)
+    cols.update({c: nan.copy() for c in TRACK_COLUMNS})
+    laps = lapmod.lap_table(cols["t_s"], nan, 1.0, [])
+    meta.update(turns_m={}, sectors_m=[], laps=[])
+    return _session(cols, laps, grid, t0, meta, plane)
 
 
 #: a CAN source leaving more than this much of the navigation's time span uncovered (s) is a
