@@ -137,7 +137,8 @@ def axle_data(label: str, session, vehicle, k_1ps: float, drag_corrected_ax) -> 
         return empty, empty, seconds
     rows = np.concatenate(rows_all)
     x = np.vstack(x_all)
-    road = RoadSampler(session.track)
+    road = (session.track.road_sampler() if getattr(session.track, "flat", False)
+            else RoadSampler(session.track))  # a flat plane: zero curvature, grade and bank
     s = np.mod(np.nan_to_num(sig.s_m[rows]), session.track.length_m)
     p = road.model_parameters(s, mu_front=1.0, mu_rear=1.0)
     out = NumericModel(vehicle).output_dict(x, p)

@@ -22,8 +22,10 @@ from lapkit.model import IX, NX
 from lapkit.model.wheel_speed import rear_wheel_speed
 from lapkit.ukf.settings import NW, UKF_INPUT_NAMES
 
-#: Why a row cannot start a solve, by priority (the first that applies is recorded).
-INVALID_REASONS = ("non_finite", "gnss_gap", "nav_invalid", "off_track", "too_slow")
+#: Why a row cannot start a solve, by priority (the first that applies is recorded);
+#: ``no_track``: a session on a flat plane (``lapkit ingest --track flat``) has no s.
+INVALID_REASONS = ("no_track", "non_finite", "gnss_gap", "nav_invalid", "off_track",
+                   "too_slow")
 #: Below this speed the model's β and slip ratios are not meaningful, m/s.
 MIN_SPEED_MPS = 5.0
 #: A state further than this beyond the track edge is off the track, m.
@@ -146,11 +148,21 @@ def _column(table, name: str, source: str, *, required: bool) -> np.ndarray:
 
 def signals_from_session(session, *, source: str = "session") -> LoggedSignals:
     """The :class:`LoggedSignals` of a :class:`lapkit.ingest.Session` (``source`` names it
-    in errors)."""
+    in errors).
+
+    A session on a flat plane (no centreline) keeps ``s`` NaN and has ``e`` = ``Δφ`` = 0: the
+    car on its own straight line; with the plane's zero curvature, grade and bank nothing in
+    the model's outputs depends on them. Every row is then invalid for a solve
+    (``no_track``): the NMPC needs a track to drive.
+    """
     tab = session.table
+    flat = bool(getattr(session.track, "flat", False))
     col = {name: _column(tab, name, source, required=True) for name in (
         "t_s", "s_unwrapped_m", "yaw_rate_radps", "vx_mps", "vy_mps", "sideslip_rad", "e_m",
         "dphi_rad")}
+    if flat:
+        col["e_m"] = np.zeros(len(tab))
+        col["dphi_rad"] = np.zeros(len(tab))
     can_cols = ("roadwheel_angle_rad", "drive_torque_nm", "wheel_speed_rl_radps",
                 "wheel_speed_rr_radps", *(f"brake_torque_{w}_nm" for w in ("fl", "fr", "rl",
                                                                            "rr")))
@@ -193,6 +205,7 @@ def signals_from_session(session, *, source: str = "session") -> LoggedSignals:
         else np.zeros(n, bool),
         "off_track": (e > wl + OFF_TRACK_MARGIN_M) | (e < -(wr + OFF_TRACK_MARGIN_M)),
         "too_slow": speed < MIN_SPEED_MPS,
+        "no_track": np.full(n, flat),
     }
     for name in reversed(INVALID_REASONS):  # the first reason in the list wins
         reason[checks[name]] = name
