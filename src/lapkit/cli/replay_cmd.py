@@ -38,6 +38,7 @@ def replay(
     """Replay a log: what lapkit's NMPC and UKF would have done at every instant."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
+    from lapkit.errors import InputError
     from lapkit.fileio import refuse_inputs
     from lapkit.ingest.session import Session
     from lapkit.reference import Reference
@@ -51,6 +52,9 @@ def replay(
     refuse_inputs(outputs.values(), [session, session.with_suffix(".json"), reference,
                                      reference.with_suffix(".json")])
     sess = Session.load(session)
+    if getattr(sess.track, "flat", False):
+        raise InputError("a flat-plane session has no track to drive: replay needs a track "
+                         "(ingest the log with --track NAME)", source=session)
     ref = Reference.load(reference)
     vehicle_spec = vehicle or ref.metadata.get("vehicle") or "lc500"
     vehicle_obj = resolve_vehicle(vehicle_spec)

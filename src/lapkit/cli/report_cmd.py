@@ -30,6 +30,7 @@ def report(
     delta, solve statistics, lap and sector tables."""
     from rich.progress import Progress
 
+    from lapkit.errors import InputError
     from lapkit.report import (
         build_report,
         check_report_outputs,
@@ -43,6 +44,11 @@ def report(
     with Progress(console=console, transient=True) as bar:
         task = bar.add_task("report: loading", total=4)
         runs = load_runs(list(sessions), list(replay or []))
+        for run in runs:
+            if getattr(run.session.track, "flat", False):
+                raise InputError("a flat-plane session has no track to drive: the report "
+                                 "needs a track (ingest the log with --track NAME)",
+                                 source=run.path)
         ref = load_reference(reference, runs[0].session.meta["track"])
         cal = load_calibration(calibration)
         bar.update(task, advance=1, description="report: figures")
