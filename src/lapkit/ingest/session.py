@@ -445,8 +445,9 @@ def ingest(
         if f"{axis}_mps2" in cols:
             cols[f"{axis}_filt_mps2"] = _filter(cols[f"{axis}_mps2"], rate_hz, cutoff_hz)
     # ---- required channels
-    missing = [c for c in sess["required"]
-               if c not in cols or not np.any(np.isfinite(cols[c]))]
+    unknowable = ("lat_rad", "lon_rad", "alt_m") if flat and pos_key == "x_m" else ()
+    missing = [c for c in sess["required"] if c not in unknowable
+               and (c not in cols or not np.any(np.isfinite(cols[c])))]
     apart = _time_overlap(meta.get("can", {}).get("sources", []), grid, meta["warnings"])
     if apart is not None:
         if missing or len(meta["can"]["sources"]) == 1:
