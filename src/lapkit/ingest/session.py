@@ -102,7 +102,8 @@ class Session:
         """Read a session written by :meth:`write` (the table and its JSON sidecar).
 
         The track is the one the session was projected on (its name, or the file it was read
-        from, as recorded in the sidecar) unless ``track`` (a name, path or Track) is given.
+        from, as recorded in the sidecar) unless ``track`` (a name, path or Track) is given;
+        a session ingested on no track gets its :class:`lapkit.track.flat.FlatPlane`.
         """
         from lapkit.track import load_track
 

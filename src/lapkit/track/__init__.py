@@ -7,6 +7,7 @@
 Conventions: docs/model.md section 1; construction: section 2.
 """
 
+from lapkit.track.flat import FlatPlane
 from lapkit.track.loaders import FORMATS, load_track_file, snake_name, write_native_csv
 from lapkit.track.registry import (
     DATA_DIR,
@@ -26,6 +27,7 @@ __all__ = [
     "DATA_DIR",
     "FIELDS",
     "FORMATS",
+    "FlatPlane",
     "Track",
     "TrackInfo",
     "clear_cache",
