@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from lapkit.logs import write_all
@@ -100,3 +102,16 @@ def short_sim_replay(short_sim_logs, thw_reference, tmp_path_factory):
     replay_path = folder / "short_sim.replay.parquet"
     write_replay(result, replay_path)
     return session, session_path, result, replay_path
+
+
+# -- the shipped 800 m simulator log as a session (tests/replay, tests/calibrate) ------------
+SAMPLE_800M = Path(__file__).resolve().parents[1] / "sample_logs" / "thw_adaptive_muinit085.mcap"
+
+
+@pytest.fixture(scope="session")
+def sample_session_path(tmp_path_factory):
+    from lapkit.ingest import ingest
+
+    path = tmp_path_factory.mktemp("replay") / "muinit085.parquet"
+    ingest([SAMPLE_800M], track="thunderhill_west").write(path)
+    return path

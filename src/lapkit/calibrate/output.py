@@ -67,6 +67,12 @@ def sidecar(result: CalibrationResult, paths: dict[str, Path]) -> dict:
             "vehicle": paths["toml"].name, "sessions": result.sessions,
             "parameters": {f.key: f.to_json() for f in result.fits},
             "not_fitted": result.skipped,
+            "ukf": None if result.ukf is None else {
+                "process_noise_psd": list(result.ukf.settings.process_noise_psd),
+                "initial_friction_variance": result.ukf.settings.initial_friction_variance,
+                "cost_initial": result.ukf.cost_initial, "cost": result.ukf.cost,
+                "evaluations": result.ukf.n_evaluations, "converged": result.ukf.success,
+                "use": "lapkit replay --ukf-noise THIS_FILE"},
             "figures": [{"file": paths[k].name, "title": t} for k, t in (
                 ("pitch", "pitch response fit (load-transfer constant k)"),
                 ("tyres", "axle lateral force against slip (Fiala fit)")) if k in
@@ -88,7 +94,7 @@ def write_calibration(result: CalibrationResult, path: str | Path, *,
     from lapkit.calibrate.figures import pitch_figure, tyre_figure
     from lapkit.vehicle.params import load_vehicle
 
-    if not result.fitted:
+    if not result.fitted and result.ukf is None:
         raise InputError("nothing was fitted: " + "; ".join(result.skipped.values()),
                          source=", ".join(result.sessions))
     paths = check_calibration_outputs(path, force=force)

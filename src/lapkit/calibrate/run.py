@@ -17,6 +17,11 @@ from lapkit.calibrate.fits import ParameterFit
 class Part(enum.Enum):
     K = "k"
     TYRES = "tyres"
+    UKF = "ukf"
+
+
+#: sections of the vehicle file a fit may override (the UKF's noise is not the car's)
+VEHICLE_SECTIONS = ("load_transfer", "tyres")
 
 
 @dataclass
@@ -28,11 +33,13 @@ class CalibrationResult:
     pitch: list = field(default_factory=list)  #: PitchData used, for the figures
     curves: dict[str, dict] = field(default_factory=dict)  #: axle → fitted curve data
     sessions: list[str] = field(default_factory=list)
+    ukf: object | None = None  #: the TuneResult when the UKF's noise was tuned
 
     @property
     def fitted(self) -> list[ParameterFit]:
-        """The fits that go into the vehicle file (identified, with a vehicle key)."""
-        return [f for f in self.fits if f.identified and "." in f.key]
+        """The fits that go into the vehicle file (identified, of a vehicle section)."""
+        return [f for f in self.fits if f.identified
+                and f.key.split(".", 1)[0] in VEHICLE_SECTIONS]
 
 
 def drag_free_ax(table, vehicle):
@@ -49,9 +56,11 @@ def drag_free_ax(table, vehicle):
 
 
 def calibrate(sessions: list[tuple[str, object]], vehicle, *, base: str,
-              parts: set[Part] | None = None) -> CalibrationResult:
-    """Fit ``parts`` (default all) from ``sessions`` (``(label, Session)`` pairs)."""
-    parts = parts or set(Part)
+              parts: set[Part] | None = None, ukf_workers: int | None = None
+              ) -> CalibrationResult:
+    """Fit ``parts`` (default k and tyres) from ``sessions`` (``(label, Session)`` pairs);
+    the UKF's noise last, with the friction the tyre fit found."""
+    parts = parts or {Part.K, Part.TYRES}
     out = CalibrationResult(base=base, vehicle=vehicle, sessions=[s for s, _ in sessions])
     k = vehicle.load_transfer.k_1ps
     if Part.K in parts:
@@ -98,4 +107,27 @@ def calibrate(sessions: list[tuple[str, object]], vehicle, *, base: str,
                 c_fit, mu_fit, curve = tyres.fit_axle(front, tyres.merge(parts_), c0, mu0)
                 out.fits += [c_fit, mu_fit]
                 out.curves["front" if front else "rear"] = curve
+    if Part.UKF in parts:
+        _tune_ukf(out, sessions, vehicle, k, ukf_workers)
     return out
+
+
+def _tune_ukf(out: CalibrationResult, sessions, vehicle, k: float, workers) -> None:
+    from lapkit.calibrate import ukf_noise
+
+    mu = {f.key: f.value for f in out.fits if f.identified}
+    mu_f = mu.get("tyres.mu_front", vehicle.tyres.mu_front)
+    mu_r = mu.get("tyres.mu_rear", vehicle.tyres.mu_rear)
+    runs, segments = [], []
+    for label, session in sessions:
+        r, s = ukf_noise.tuning_runs([(label, session)], vehicle, k,
+                                     drag_free_ax(session.table, vehicle), mu_f, mu_r)
+        runs += r
+        segments += s
+    if not runs:
+        out.skipped["ukf"] = (f"UKF noise not tuned: no stretch of {ukf_noise.MIN_RUN_S:.0f} s "
+                              "with a track, valid navigation and CAN feedback")
+        return
+    fits, res = ukf_noise.fit_ukf_noise(runs, segments, vehicle, workers=workers)
+    out.fits += fits
+    out.ukf = res

@@ -38,11 +38,13 @@ CORNERING_MIN_S = 3.0
 SATURATION_SHARE = 0.9
 #: samples near saturation needed before friction counts as identified
 SATURATED_MIN_SAMPLES = 30
-#: the lateral curve is fitted where the longitudinal force is small: rear |κ| below this,
-#: front brake force below this share of the axle load (measured on the two-lap sample log:
-#: with every cornering sample the wheel-speed slip ratio, median |κ| 0.035, biases the rear
-#: C by −15 % and μ by +0.19; with these limits C is within 7 % and μ within 0.013)
-MAX_REAR_SLIP_RATIO = 0.01
+#: the lateral curve is fitted where the longitudinal force is small on both axles: rear
+#: |κ| below this, front brake force below this share of the axle load. Measured: with every
+#: cornering sample the wheel-speed slip ratio (median |κ| 0.035 on the two-lap sample log)
+#: biases the rear C by +16 % and μ_f by −0.04; at |κ| < 0.01 a steer ramp's saturated
+#: samples (where the drive holding speed gives κ up to 0.04) are lost and μ is not
+#: identified; at 0.02 both the laps and the ramps are within 7 % and 0.02 (docs/calibration.md)
+MAX_REAR_SLIP_RATIO = 0.02
 MAX_FRONT_FX_SHARE = 0.02
 
 

@@ -15,7 +15,9 @@ def calibrate(
     vehicle: str = typer.Option("lc500", "--vehicle", help="The vehicle to refine: a preset "
                                 "name (written as the TOML's base)."),
     only: str = typer.Option("k,tyres", "--only", help="What to fit, comma-separated: k, "
-                             "tyres."),
+                             "tyres, ukf (the UKF's process noise by L-BFGS, minutes)."),
+    workers: int = typer.Option(None, "--workers", min=1, max=64, help="Processes for the "
+                                "UKF tuning (default: the core count)."),
     laps: str = typer.Option(None, "--laps", help="Use only these laps, e.g. 1,2."),
     output: Path = typer.Option(..., "-o", "--output", help="The vehicle file (.toml); "
                                 ".calibration.json and the fit figures (.png) beside it."),
@@ -54,16 +56,19 @@ def calibrate(
             s = Session(s.table[keep].reset_index(drop=True), s.laps, s.meta, s.track)
         loaded.append((path.stem, s))
     with console.status("calibrate: fitting"):
-        result = run(loaded, resolve_vehicle(vehicle), base=vehicle, parts=parts)
+        result = run(loaded, resolve_vehicle(vehicle), base=vehicle, parts=parts,
+                     ukf_workers=workers)
     for why in result.skipped.values():
         console.print(f"[yellow]note:[/] {why}")
     paths = write_calibration(result, output, force=force)
     rows = []
     for fit in result.fits:
-        if fit.identified:
+        if fit.identified and fit.interval_95 is not None:
             lo, hi = fit.interval_95
             rows.append((fit.key, f"{fit.value:.5g} {fit.unit} (95 % {lo:.4g}–{hi:.4g}; "
                                   f"prior {fit.prior:.4g})"))
+        elif fit.identified:
+            rows.append((fit.key, f"{fit.value:.4g} {fit.unit} (prior {fit.prior:.4g})"))
         else:
             rows.append((fit.key, f"not identified: ≥ {fit.bound:.3f} (prior {fit.prior:.4g})"))
     rows.append(("written", ", ".join(str(p) for p in paths.values())))

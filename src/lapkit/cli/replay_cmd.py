@@ -24,6 +24,8 @@ def replay(
                                   help="Initial (or, with --no-ukf, fixed) friction."),
     mu_limit: float = typer.Option(0.95, "--mu-limit", min=0.1, max=1.0,
                                    help="Fraction of the estimated friction the NMPC uses."),
+    ukf_noise: Path = typer.Option(None, "--ukf-noise", help="The UKF's process noise from "
+                                   "`lapkit calibrate --only ukf` (its .calibration.json)."),
     lap: int = typer.Option(None, "--lap", help="Replay only this lap of the session."),
     from_s: float = typer.Option(None, "--from-s", help="Replay only the track from here, "
                                  "m (on every lap; with --lap, on that lap)."),
@@ -47,7 +49,8 @@ def replay(
     from lapkit.vehicle import resolve_vehicle
 
     settings = ReplaySettings(config=config, rate_hz=rate_hz, ukf=ukf, mu_init=mu_init,
-                              mu_limit=mu_limit, lap=lap, from_s_m=from_s, to_s_m=to_s)
+                              mu_limit=mu_limit, lap=lap, from_s_m=from_s, to_s_m=to_s,
+                              ukf_process_noise_psd=_tuned_noise(ukf_noise))
     outputs = check_outputs(output, force=force)
     refuse_inputs(outputs.values(), [session, session.with_suffix(".json"), reference,
                                      reference.with_suffix(".json")])
@@ -100,3 +103,21 @@ def replay(
                                   rows))
     for w in result.meta["warnings"]:
         console.print(f"[yellow]warning:[/] {w}")
+
+
+def _tuned_noise(path: Path | None) -> tuple[float, ...] | None:
+    """The tuned process-noise PSDs of a calibration sidecar (None when not given)."""
+    import json
+
+    from lapkit.errors import InputError
+
+    if path is None:
+        return None
+    try:
+        block = json.loads(Path(path).read_text()).get("ukf")
+    except (OSError, ValueError, AttributeError) as exc:
+        raise InputError(f"not a readable calibration sidecar ({exc})", source=path) from None
+    if not block or len(block.get("process_noise_psd") or []) != 5:
+        raise InputError("has no tuned UKF noise (run lapkit calibrate --only ukf)",
+                         source=path)
+    return tuple(float(v) for v in block["process_noise_psd"])
