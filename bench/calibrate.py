@@ -6,6 +6,7 @@ k alone, the tyres alone and both, in the same run (issue 15's target: k and tyr
     bench/calibrate.py               # medians of three
     bench/calibrate.py --repeat 1
     bench/calibrate.py --json        # one JSON object
+    bench/calibrate.py --with-ukf    # adds k + tyres + ukf, run once (≈ 3 min; target ≤ 5 min)
 
 The session is ingested once, untimed; each row is a whole ``calibrate`` call (signals,
 fits, no writing).
@@ -32,18 +33,21 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--with-ukf", action="store_true")
     args = ap.parse_args()
     session = ingest([LOG], track="thunderhill_west")
     vehicle = load_preset("lc500")
     rows = {"k": {Part.K}, "tyres": {Part.TYRES}, "k + tyres": {Part.K, Part.TYRES}}
+    if args.with_ukf:
+        rows["k + tyres + ukf"] = set(Part)
     results = {}
     for name, parts in rows.items():
         times, fits = [], None
-        for _ in range(args.repeat):
+        for _ in range(1 if Part.UKF in parts else args.repeat):
             start = time.perf_counter()
             res = calibrate([("two_laps", session)], vehicle, base="lc500", parts=parts)
             times.append(time.perf_counter() - start)
-            fits = {f.key: f.value for f in res.fits}
+            fits = {f.key: f.value for f in res.fits if not f.key.startswith("ukf.")}
         results[name] = {"wall_s": statistics.median(times), "fits": fits}
     base = results["k"]["wall_s"]
     both = results["k + tyres"]["wall_s"]
