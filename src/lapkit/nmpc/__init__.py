@@ -2,7 +2,13 @@
 
 from lapkit.nmpc.controller import Nmpc, PlanResult
 from lapkit.nmpc.problem import NmpcProblem
-from lapkit.nmpc.settings import PRESETS, NmpcSettings, NmpcWeights, SolverConfig
+from lapkit.nmpc.settings import (
+    PRESETS,
+    NmpcSettings,
+    NmpcWeights,
+    SolverConfig,
+    solver_config,
+)
 
 __all__ = ["PRESETS", "Nmpc", "NmpcProblem", "NmpcSettings", "NmpcWeights", "PlanResult",
-           "SolverConfig"]
+           "SolverConfig", "solver_config"]

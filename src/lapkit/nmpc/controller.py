@@ -34,7 +34,7 @@ from lapkit.nmpc.lookahead import (
     sample_points,
 )
 from lapkit.nmpc.problem import NmpcProblem, fill_parameters, node_positions
-from lapkit.nmpc.settings import PRESETS, NmpcSettings, SolverConfig
+from lapkit.nmpc.settings import NmpcSettings, SolverConfig, solver_config
 from lapkit.nmpc.stage_newton import StageNewton
 from lapkit.plans import PlansInForce
 from lapkit.road import RoadSampler
@@ -147,11 +147,11 @@ class Nmpc:
 
     def __init__(self, vehicle, track, reference, settings: NmpcSettings | None = None,
                  config: SolverConfig | str = "paper") -> None:
+        self.config = solver_config(config)  # first: a bad name costs nothing
         self.vehicle, self.track, self.reference = vehicle, track, reference
         self.settings = settings or NmpcSettings()
         #: the track and the reference as dense tables (lapkit.road): every lookup goes here
         self.road = RoadSampler(track, reference)
-        self.config = PRESETS[config] if isinstance(config, str) else config
         self.problem = NmpcProblem(vehicle, self.settings)
         if self.config.method in ("sqp", "rti"):
             from lapkit.nmpc.rti import RealTimeIteration

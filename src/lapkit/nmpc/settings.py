@@ -4,6 +4,11 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
+from lapkit.errors import InputError, ParameterError
+
+#: the NLP solvers a :class:`SolverConfig` may name
+METHODS = ("ipopt", "fatrop", "sqp", "rti")
+
 
 @dataclass(frozen=True)
 class NmpcWeights:
@@ -44,6 +49,16 @@ class NmpcSettings:
     static_brake_ratio: float | None = None  #: with load_transfer=False: τ_f/τ_r = r (slack)
     weights: NmpcWeights = field(default_factory=NmpcWeights)
 
+    def __post_init__(self) -> None:
+        if not 0 < self.mu_limit <= 1:
+            raise ParameterError(f"must be in (0, 1], got {self.mu_limit}", source="mu_limit")
+        if not self.steps_m or not all(ds > 0 for ds in self.steps_m):
+            raise ParameterError(f"the horizon's steps must be > 0 m, got {self.steps_m}",
+                                 source="steps_m")
+        if not self.lookahead_s >= 0:
+            raise ParameterError(f"must be >= 0 s, got {self.lookahead_s}",
+                                 source="lookahead_s")
+
     @property
     def horizon_m(self) -> float:
         return float(sum(self.steps_m))
@@ -75,6 +90,14 @@ class SolverConfig:
     #: predicted next state, so that a call only solves the QP (Nmpc.solve_from)
     split: bool = False
     ipopt_options: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ParameterError(f"unknown method {self.method!r} (known: {', '.join(METHODS)})",
+                                 source=f"solver configuration {self.name!r}")
+        if not (self.max_iter >= 1 and self.tol > 0):
+            raise ParameterError(f"max_iter must be >= 1 and tol > 0, got {self.max_iter}, "
+                                 f"{self.tol}", source=f"solver configuration {self.name!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -129,3 +152,15 @@ PRESETS: dict[str, SolverConfig] = {
                                       compiled=True),
     "tight": SolverConfig(name="tight", max_iter=500, tol=1e-9),
 }
+
+
+def solver_config(config: SolverConfig | str) -> SolverConfig:
+    """``config`` itself, or the preset of that name (an unknown name is an
+    :class:`~lapkit.errors.InputError` listing the presets)."""
+    if isinstance(config, SolverConfig):
+        return config
+    try:
+        return PRESETS[config]
+    except (KeyError, TypeError):
+        raise InputError(f"unknown solver configuration {config!r} (known: "
+                         f"{', '.join(PRESETS)})") from None

@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from lapkit.errors import ParameterError
 from lapkit.model import IX, NX, STATE_NAMES
 from lapkit.model.wheel_speed import rear_wheel_speed
 from lapkit.road import RoadSampler
@@ -96,6 +97,24 @@ class SimSettings:
     ukf_process_noise_psd: tuple[float, ...] | None = PLANT_TUNED_UKF_PSD
     ukf_initial_friction_variance: float | None = PLANT_TUNED_UKF_VARIANCE
     noise: NoiseSettings = field(default_factory=NoiseSettings)
+
+    def __post_init__(self) -> None:
+        if self.controller not in ("adaptive", "fixed"):
+            raise ParameterError(f"must be 'adaptive' or 'fixed', got {self.controller!r}",
+                                 source="controller")
+        if self.rear_wheel_speed not in ("load-weighted", "mean"):
+            raise ParameterError("must be 'load-weighted' or 'mean', got "
+                                 f"{self.rear_wheel_speed!r}", source="rear_wheel_speed")
+        if not 0 < self.mu_limit <= 1:
+            raise ParameterError(f"must be in (0, 1], got {self.mu_limit}", source="mu_limit")
+        positive = {"laps": self.laps, "plant_dt_s": self.plant_dt_s,
+                    "nmpc_rate_hz": self.nmpc_rate_hz, "ukf_rate_hz": self.ukf_rate_hz,
+                    "lowlevel_rate_hz": self.lowlevel_rate_hz, "log_rate_hz": self.log_rate_hz,
+                    "mu_init": self.mu_init, "max_time_s": self.max_time_s,
+                    "distance_m": self.distance_m}
+        for name, value in positive.items():
+            if value is not None and not value > 0:  # NaN too
+                raise ParameterError(f"must be > 0, got {value}", source=name)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -354,11 +373,7 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
     from lapkit.nmpc import Nmpc, NmpcSettings
     from lapkit.ukf import FrictionUKF, UkfSettings
 
-    st = settings or SimSettings()
-    if st.controller not in ("adaptive", "fixed"):
-        raise ValueError("controller must be 'adaptive' or 'fixed'")
-    if st.rear_wheel_speed not in ("load-weighted", "mean"):
-        raise ValueError("rear_wheel_speed must be 'load-weighted' or 'mean'")
+    st = settings or SimSettings()  # checked when made (SimSettings.__post_init__)
     ps = plant_settings or PlantSettings(dt_s=st.plant_dt_s)
     truth = vehicle if plant_vehicle is None else plant_vehicle
     friction = friction or constant(truth.tyres.mu_front, truth.tyres.mu_rear, "nominal")

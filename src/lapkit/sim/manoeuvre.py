@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lapkit.errors import ParameterError
 from lapkit.sim.friction import FrictionProfile, constant
 from lapkit.sim.loop import LowLevel, SimResult, SimSettings, record_sample
 from lapkit.sim.plant import PP, PX, CompiledStep, Plant, PlantSettings, describe_vehicles
@@ -45,6 +46,16 @@ class ManoeuvreSettings:
     #: step but no compile for a plant the cache has not seen)
     compiled: bool = True
 
+    def __post_init__(self) -> None:
+        if self.kind not in MANOEUVRES:
+            raise ParameterError(f"unknown manoeuvre {self.kind!r} (known: "
+                                 f"{', '.join(MANOEUVRES)})", source="kind")
+        positive = {"duration_s": self.duration_s, "speed_mps": self.speed_mps,
+                    "ramp_s": self.ramp_s, "plant_dt_s": self.plant_dt_s}
+        for name, value in positive.items():
+            if value is not None and not value > 0:  # NaN too
+                raise ParameterError(f"must be > 0, got {value}", source=name)
+
 
 def _steps_schedule():
     """(duration s, mode, drive fraction of max or brake torque front N m)."""
@@ -63,11 +74,7 @@ def simulate_manoeuvre(vehicle, settings: ManoeuvreSettings | None = None, *,
     """Run the manoeuvre ``settings.kind`` on the plant of ``plant_vehicle`` (None: of
     ``vehicle``), commanded through ``vehicle``'s low level; ``friction`` defaults to the
     plant's nominal μ_f, μ_r."""
-    ms = settings or ManoeuvreSettings()
-    if ms.kind not in MANOEUVRES:
-        raise ValueError(f"manoeuvre must be one of {', '.join(MANOEUVRES)}")
-    if ms.duration_s is not None and not ms.duration_s > 0:
-        raise ValueError("duration_s must be > 0")
+    ms = settings or ManoeuvreSettings()  # checked when made (ManoeuvreSettings.__post_init__)
     ps = plant_settings or PlantSettings(dt_s=ms.plant_dt_s)
     truth = vehicle if plant_vehicle is None else plant_vehicle
     friction = friction or constant(truth.tyres.mu_front, truth.tyres.mu_rear, "nominal")
