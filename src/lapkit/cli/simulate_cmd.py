@@ -48,8 +48,8 @@ def simulate(
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from lapkit.errors import InputError, ParameterError
-    from lapkit.fileio import check_writable
-    from lapkit.logs import write_all, write_log
+    from lapkit.fileio import atomic_path, check_writable, jsonable
+    from lapkit.logs import write_log
     from lapkit.sim.friction import load_profile
     from lapkit.sim.record import summarise, to_rundata
     from lapkit.track import load_track
@@ -63,9 +63,10 @@ def simulate(
 
     if manoeuvre is None and solver not in PRESETS:
         raise InputError(f"--solver: unknown configuration (known: {', '.join(PRESETS)})")
-    summary_path = output.with_name(output.name.rstrip("/") + ".summary.json")
-    check_writable(output, force=force)
-    check_writable(summary_path, force=force)
+    targets = output_paths(output, all_formats=all_formats)
+    summary_path = targets[-1]
+    for path in targets:  # every output, before any work
+        check_writable(path, force=force)
     track_obj = load_track(track)
     vehicle_obj = resolve_vehicle(vehicle)
     if plant is None:
@@ -121,13 +122,7 @@ def simulate(
         bar.update(task, description="writing", info=str(output))
         run = to_rundata(result, track_obj, vehicle_obj, seed=seed,
                          flat=manoeuvre is not None)
-        written = [write_log(output, run, force=force)]
-        if all_formats:
-            stem = output.parent / output.name.split(".")[0]
-            for key, path in write_all(stem, run, force=True).items():
-                if Path(path) != Path(output):
-                    written.append(path)
-                del key
+        written = [write_log(path, run, force=force) for path in targets[:-1]]
     summary = summarise(result, track_obj, vehicle_obj) if manoeuvre is None else {
         "duration_s": float(result.samples["t_s"][-1]), "manoeuvre": manoeuvre}
     vehicles = result.meta["vehicles"]
@@ -137,7 +132,8 @@ def simulate(
                    plant={**vehicles["plant"], "source": vehicle if plant is None else plant,
                           "is_model": vehicles["plant_is_model"],
                           "differs": vehicles["plant_differs"]})
-    summary_path.write_text(json.dumps(summary, indent=1, default=str) + "\n")
+    with atomic_path(summary_path, force=force) as tmp:
+        tmp.write_text(json.dumps(jsonable(summary), indent=1, default=str) + "\n")
     rows = [(k, f"{v:.4g}" if isinstance(v, float) else str(v)) for k, v in summary.items()
             if k not in ("meta", "written", "vehicle", "plant")]
     rows.append(("model vehicle", _identity(summary["vehicle"])))
@@ -148,6 +144,38 @@ def simulate(
     if not vehicles["plant_is_model"]:
         title += f" (plant {plant_obj.name})"
     console.print(key_value_table(title, rows))
+
+
+#: the log formats by how the output is named (as lapkit.logs.write_log reads the name)
+_SUFFIXES = (".mcap", ".bag", ".ncom", ".log", ".asc", ".blf")
+_FOLDERS = ("_ros2mcap", "_ros2")
+#: what --all-formats writes beside the output (the names of lapkit.logs.write_all)
+_ALL_FORMATS = (".mcap", ".bag", "_ros2", "_ros2mcap", ".ncom", ".log")
+
+
+def output_paths(output: Path, *, all_formats: bool = False) -> list[Path]:
+    """Every file ``simulate -o output`` writes: the log, with ``all_formats`` every other
+    format beside it (``STEM.mcap``, ``STEM.bag``, ``STEM_ros2/``, ``STEM_ros2mcap/``,
+    ``STEM.ncom``, ``STEM.log``), and last ``OUTPUT.summary.json``. A name that no log
+    writer takes is refused here, before the simulation."""
+    from lapkit.errors import InputError
+
+    name = output.name
+    own = next((f for f in _FOLDERS if name.endswith(f)), None)  # the output's format
+    if own is not None:
+        stem = name[: -len(own)]
+    elif output.suffix.lower() in _SUFFIXES:
+        stem, own = name[: -len(output.suffix)], output.suffix.lower()
+    elif output.suffix == "":
+        stem, own = name, "_ros2"  # write_log's sqlite3 bag folder: no STEM_ros2 beside it
+    else:
+        raise InputError("no log format ends in "
+                         f"{output.suffix!r} (.mcap, .bag, .ncom, .log, .asc, .blf, "
+                         "NAME_ros2/, NAME_ros2mcap/)", source=output)
+    paths = [output]
+    if all_formats:
+        paths += [output.with_name(stem + end) for end in _ALL_FORMATS if end != own]
+    return [*paths, output.with_name(name + ".summary.json")]
 
 
 def _identity(entry: dict) -> str:
