@@ -114,10 +114,11 @@ def test_driver_topic_rates_and_json_precision(track, tmp_path):
     times: dict[str, list[int]] = {}
     rows = []
     with open(path, "rb") as f:
-        for _, ch, msg in make_reader(f).iter_messages():
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, ch, msg, ros in reader.iter_decoded_messages():
             times.setdefault(ch.topic, []).append(msg.log_time)
             if ch.topic == "/lapkit/truth":
-                rows.append(json.loads(msg.data))
+                rows.append(json.loads(ros.data))
     assert run.n == 300
     for topic, every in (("/ins/imu", 1), ("/ins/ncom", 1), ("/ins/nav_sat_fix", 20),
                          ("/ins/velocity", 10), ("/ins/odometry", 10)):

@@ -5,15 +5,18 @@ format             reader
 =================  ==========================================================================
 ``.mcap``          ``mcap`` stream reader (record by record, so a truncated or corrupt file
                    yields what precedes the damage); CDR via :mod:`lapkit.logs.cdr`'s batch
-                   path, else ``mcap_ros2``'s decoder; JSON channels via ``json``
+                   path, else ``mcap_ros2``'s decoder; JSON channels (older lapkit
+                   files' ``/lapkit/*`` topics) via ``json``
 ``.bag``, folder   rosbags ``AnyReader`` (ROS 1 bag, ROS 2 bag with sqlite3 or mcap storage)
 ``.ncom``          :mod:`lapkit.logs.ncom` (resynchronising)
 ``.log/.asc/.blf`` python-can log readers (candump, Vector ASC, Vector BLF)
 =================  ==========================================================================
 
 A :class:`RawLog` keeps, per topic, the decoded columns of the message types lapkit knows
-(:data:`lapkit.logs.cdr.SPECS`), JSON rows for JSON / ``std_msgs/String`` topics, and counts
-for everything else. Raw NCOM files appear as topic ``ncom`` and CAN log files as ``can``.
+(:data:`lapkit.logs.cdr.SPECS`), JSON rows for ``std_msgs/String`` topics (each message one JSON
+row, as lapkit writes ``/lapkit/controller`` and ``/lapkit/truth``) and for MCAP JSON channels
+(older lapkit files; type ``json``), and counts for everything else. Raw NCOM files appear as
+topic ``ncom`` and CAN log files as ``can``.
 """
 
 from __future__ import annotations

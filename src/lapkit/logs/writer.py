@@ -7,9 +7,12 @@ z up, brake torques <= 0) and calls :func:`write_log` (one file, format by suffi
 encoded with cantools from ``lapkit_lc500.dbc``; NCOM packets by :mod:`lapkit.logs.ncom`.
 
 Message bytes: each ROS message layout is serialized by :func:`lapkit.logs.cdr.encode_columns`
-(one prototype, N copies filled by numpy); the MCAP container is written by ``mcap``'s writer
-with the ``ros2msg`` schemas rosbags generates, the bags by rosbags' writers. Tests decode every
-format with ``mcap_ros2``, rosbags and python-can, independently of this module.
+(one prototype, N copies filled by numpy); the controller internals and the simulation truth
+are ``std_msgs/msg/String`` messages, each carrying one JSON row (serialized by rosbags). The
+MCAP container is written by ``mcap``'s writer with the ``ros2msg`` schemas rosbags generates
+(every channel CDR, so the file opens in rosbags, ``ros2 bag`` and Foxglove), the bags by
+rosbags' writers. Tests decode every format with ``mcap_ros2``, rosbags and python-can,
+independently of this module.
 """
 
 from __future__ import annotations
@@ -43,9 +46,12 @@ TOPICS: dict[str, str] = {
     "/ins/odometry": md.ODOMETRY,
     "/ins/ncom": md.NCOM,
     "/can/rx": md.CAN_FRAME,
-    "/lapkit/controller": "json",
-    "/lapkit/truth": "json",
+    "/lapkit/controller": md.STRING,
+    "/lapkit/truth": md.STRING,
 }
+#: Topics whose ``std_msgs/msg/String`` messages each carry one JSON row (older lapkit MCAP
+#: files have them as JSON channels, ``message_encoding`` ``json``; the readers take both).
+JSON_TOPICS = ("/lapkit/controller", "/lapkit/truth")
 #: Publish rates of the OxTS ROS 2 driver's default configuration (``oxts_ins/config/
 #: default.yaml``: ``ncom_rate`` 100, ``pub_nav_sat_fix_rate`` 5, ``pub_velocity_rate`` 10,
 #: ``pub_odometry_rate`` 10, IMU at every NCOM packet). Topics not named here are written at
@@ -93,7 +99,8 @@ class RunData:
     ``roadwheel_angle_cmd_rad``, ``engine_torque_cmd_nm``, ``drive_torque_cmd_nm``,
     ``brake_torque_cmd_nm`` (N, 4); missing commands repeat the measured values.
     ``internals`` / ``truth``: dicts of arrays, one row per sample of their own ``t_s`` key
-    (default: the run's ``t_s``), written as JSON, one message per row (floats to
+    (default: the run's ``t_s``), written as ``std_msgs/msg/String`` messages on
+    ``/lapkit/controller`` / ``/lapkit/truth``, one JSON row per message (floats to
     :data:`JSON_SIGNIFICANT_DIGITS`). ``topic_rates_hz``: publish rate of an OxTS topic, Hz
     (every ``round(sample rate / rate)``-th sample, e.g. :data:`OXTS_DRIVER_RATES_HZ`); the
     others, and NCOM always, at the sample rate.
@@ -382,10 +389,10 @@ def _streams(run: RunData, *, ros1: bool, dbc=None) -> list[_Stream]:
     out.append(_Stream("/can/rx", md.CAN_FRAME, can.t_ns,
                        cdr.encode_columns(md.CAN_FRAME, can.t_ns.size, cols,
                                           strings=(CAN_FRAME_ID,), ros1=ros1)))
-    for topic, table in (("/lapkit/controller", run.internals), ("/lapkit/truth", run.truth)):
+    for topic, table in zip(JSON_TOPICS, (run.internals, run.truth), strict=True):
         t_ns, rows = _json_rows(table, run.t_s, run.start_unix_s)
         if rows:
-            out.append(_Stream(topic, "json", t_ns, rows))
+            out.append(_Stream(topic, md.STRING, t_ns, string_msgs(rows, ros1=ros1)))
     return out
 
 
@@ -401,8 +408,9 @@ def _merged(streams: list[_Stream]) -> tuple[NDArray[np.int64], NDArray[np.int64
 # ----------------------------------------------------------------------------- containers
 def write_mcap(path: str | Path, run: RunData, *, force: bool = False, dbc=None,
                chunk_size: int = 1 << 20, compression: str = "zstd") -> Path:
-    """MCAP, ROS 2 profile: CDR channels for the OxTS and CAN topics, JSON channels for the
-    controller internals and the simulation truth."""
+    """MCAP, ROS 2 profile: a CDR channel with a ``ros2msg`` schema per topic (the controller
+    internals and the simulation truth as ``std_msgs/msg/String`` carrying JSON rows); one
+    schema per message type."""
     from mcap.writer import CompressionType, Writer
 
     streams = _streams(run, ros1=False, dbc=dbc)
@@ -411,15 +419,12 @@ def write_mcap(path: str | Path, run: RunData, *, force: bool = False, dbc=None,
         w = Writer(f, chunk_size=chunk_size, compression=CompressionType[compression.upper()])
         w.start(profile="ros2", library="lapkit")
         channels = []
+        schema_ids: dict[str, int] = {}
         for s in streams:
-            if s.msgtype == "json":
-                sid = w.register_schema(name=s.topic.strip("/").replace("/", "."),
-                                        encoding="jsonschema", data=b'{"type":"object"}')
-                channels.append(w.register_channel(s.topic, "json", sid))
-            else:
-                sid = w.register_schema(name=s.msgtype, encoding="ros2msg",
-                                        data=md.msgdef_ros2(s.msgtype).encode())
-                channels.append(w.register_channel(s.topic, "cdr", sid))
+            if s.msgtype not in schema_ids:
+                schema_ids[s.msgtype] = w.register_schema(
+                    name=s.msgtype, encoding="ros2msg", data=md.msgdef_ros2(s.msgtype).encode())
+            channels.append(w.register_channel(s.topic, "cdr", schema_ids[s.msgtype]))
         t, which, index = _merged(streams)
         for tn, k, i in zip(t.tolist(), which.tolist(), index.tolist(), strict=True):
             w.add_message(channels[k], log_time=tn, data=streams[k].raws[i], publish_time=tn)
@@ -427,7 +432,8 @@ def write_mcap(path: str | Path, run: RunData, *, force: bool = False, dbc=None,
     return target
 
 
-def _string_msgs(rows: list[bytes], ros1: bool) -> list[bytes]:
+def string_msgs(rows: list[bytes], *, ros1: bool = False) -> list[bytes]:
+    """Text rows (UTF-8 bytes) -> serialized ``std_msgs/msg/String`` messages (CDR, or ROS 1)."""
     ts = md.typestore_ros1() if ros1 else md.typestore_ros2()
     cls = ts.types[md.STRING]
     ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
@@ -435,7 +441,7 @@ def _string_msgs(rows: list[bytes], ros1: bool) -> list[bytes]:
 
 
 def write_rosbag1(path: str | Path, run: RunData, *, force: bool = False, dbc=None) -> Path:
-    """ROS 1 ``.bag`` (rosbags writer); JSON topics as ``std_msgs/String``."""
+    """ROS 1 ``.bag`` (rosbags writer); the JSON-row topics as ``std_msgs/String``."""
     from rosbags.rosbag1 import Writer
 
     streams = _streams(run, ros1=True, dbc=dbc)
@@ -444,19 +450,14 @@ def write_rosbag1(path: str | Path, run: RunData, *, force: bool = False, dbc=No
     with atomic_path(target, force=force) as tmp:
         tmp.unlink()
         with Writer(tmp) as w:
-            _write_bag_messages(w, streams, ts, ros1=True)
+            _write_bag_messages(w, streams, ts)
     return target
 
 
-def _write_bag_messages(writer, streams, typestore, *, ros1: bool) -> None:
-    """Add a connection per stream (JSON as std_msgs/String) and write all messages in time
-    order through a rosbags ROS 1 or ROS 2 writer."""
-    conns = []
-    for s in streams:
-        if s.msgtype == "json":
-            s.raws = _string_msgs(s.raws, ros1=ros1)
-            s.msgtype = md.STRING
-        conns.append(writer.add_connection(s.topic, s.msgtype, typestore=typestore))
+def _write_bag_messages(writer, streams, typestore) -> None:
+    """Add a connection per stream and write all messages in time order through a rosbags
+    ROS 1 or ROS 2 writer."""
+    conns = [writer.add_connection(s.topic, s.msgtype, typestore=typestore) for s in streams]
     t, which, index = _merged(streams)
     for tn, k, i in zip(t.tolist(), which.tolist(), index.tolist(), strict=True):
         writer.write(conns[k], tn, streams[k].raws[i])
@@ -493,7 +494,7 @@ def write_rosbag2(path: str | Path, run: RunData, *, storage: str = "sqlite3",
     tmp.rmdir()
     try:
         with Writer(tmp, version=9, storage_plugin=plugin) as w:
-            _write_bag_messages(w, streams, ts, ros1=False)
+            _write_bag_messages(w, streams, ts)
         _rename_bag_files(tmp, target.name)
         if target.exists():
             shutil.rmtree(target) if target.is_dir() else target.unlink()
