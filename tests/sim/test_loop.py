@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import struct
 
 import can
 import cantools
@@ -82,12 +83,21 @@ def test_bags_open_with_anyreader(written, key):
 
 
 def test_ncom_and_candump_read_back(written):
+    """NCOM: latitude and longitude in radians, as OxTS's packet description puts them
+    (bytes 23-30 and 31-38 of each 72-byte packet, little-endian f64), read with struct
+    from the bytes and through lapkit's decoder, against the run's degrees; CAN: the wheel
+    speeds through python-can and cantools."""
     run, paths = written
-    cols, _stats = ncom.decode_stream(paths["ncom"].read_bytes())
-    lat = next(v for k, v in cols.items() if "lat" in k)
-    assert lat.size == run.n
-    np.testing.assert_allclose(np.degrees(lat) if np.nanmax(np.abs(lat)) < 3.2 else lat,
-                               run.lat_deg, atol=1e-9)
+    data = paths["ncom"].read_bytes()
+    assert len(data) == 72 * run.n and all(data[i] == 0xE7 for i in range(0, len(data), 72))
+    by_hand = np.array([struct.unpack_from("<2d", data, i + 23)
+                        for i in range(0, len(data), 72)])
+    np.testing.assert_allclose(np.degrees(by_hand[:, 0]), run.lat_deg, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.degrees(by_hand[:, 1]), run.lon_deg, rtol=0, atol=1e-9)
+    assert 39.5 < np.degrees(by_hand[:, 0]).mean() < 39.6  # Thunderhill, California
+    cols, _stats = ncom.decode_stream(data)
+    np.testing.assert_array_equal(cols["lat_rad"], by_hand[:, 0])
+    np.testing.assert_array_equal(cols["lon_rad"], by_hand[:, 1])
     frames = list(can.LogReader(str(paths["candump"])))
     db = cantools.database.load_file(str(shipped_dbc_path()))
     wheel = [db.decode_message(f.arbitration_id, f.data) for f in frames

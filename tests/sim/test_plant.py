@@ -61,10 +61,10 @@ def test_coasting_on_a_grade(lc500_no_resistance):
 
 
 def test_pitch_mode_first_order_equivalent_near_k(lc500):
-    """A step of net tyre force: the second-order pitch mode's mean delay is 1/k, and the
-    best first-order fit of its response recovers k ≈ 3.01 1/s within 10 %."""
+    """A step of net tyre force: the pitch mode's mean delay, measured on the response, is
+    1/k (k = 3.01 1/s in the LC 500's file: 0.3322 s), and the best first-order fit of its
+    response recovers k within 10 %."""
     plant = Plant(lc500)
-    assert 2 * plant.zeta / plant.wn == pytest.approx(1 / lc500.load_transfer.k_1ps)
     step = CompiledStep(plant, compiled=False)
     x = plant.initial_state(30.0)
     p = plant.parameters(mu_front=1.0, mu_rear=1.0, brake_torque_front_cmd_nm=-3000.0,
@@ -76,6 +76,12 @@ def test_pitch_mode_first_order_equivalent_near_k(lc500):
         target[i] = lc500.chassis.cg_height_m / lc500.chassis.wheelbase_m * y["fx_net_n"][0]
         dfz[i] = x[PX["dfz_n"]]
         x = step(x, p, dt)
+    # any unit-gain linear lag delays its input by its mean delay ∫(u − y) dt / Δy (the first
+    # moment of its impulse response; 1/k for d' = −k (d − u)): measured over the 3 s, once
+    # the load transfer has settled
+    assert dfz[-1] == pytest.approx(target[-1], rel=1e-3) and dfz[-1] < -2000.0
+    mean_delay = np.trapezoid(target - dfz, dx=dt) / (dfz[-1] - dfz[0])
+    assert mean_delay == pytest.approx(1 / 3.01, rel=1e-3)
     # fit d' = -k (d - target) over k (the target includes the brakes' lag and rate limit)
     best = None
     for k in np.linspace(1.5, 6.0, 451):
