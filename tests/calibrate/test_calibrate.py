@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mcap.reader import make_reader
 
 from lapkit.ingest.session import Session
 from tests._cli import run_main
+from tests._mcap import lapkit_rows
 
 LOG = Path(__file__).resolve().parents[2] / "sample_logs" / "thw_adaptive_2laps.mcap"
 
@@ -36,9 +36,7 @@ def calibrated(two_laps, tmp_path_factory):
 
 
 def _truth():
-    with LOG.open("rb") as f:  # the simulator's truth, read with mcap's reader
-        rows = [json.loads(m.data) for _, _, m in
-                make_reader(f).iter_messages(topics=["/lapkit/truth"])]
+    rows = lapkit_rows(LOG, "/lapkit/truth")  # the simulator's truth, read with mcap's reader
     return {k: np.array([r[k] for r in rows], float) for k in rows[0]}
 
 

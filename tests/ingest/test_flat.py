@@ -18,6 +18,7 @@ from mcap_ros2.decoder import DecoderFactory
 from lapkit.errors import InputError
 from lapkit.ingest.session import Session
 from tests._cli import run_main
+from tests._mcap import lapkit_rows
 
 LOG = Path(__file__).resolve().parents[2] / "sample_logs" / "manoeuvre_steps.mcap"
 TRACK_COLUMNS = ("s_m", "e_m", "dphi_rad", "s_unwrapped_m", "lap_distance_m")
@@ -57,9 +58,7 @@ def _fixes(log: Path) -> np.ndarray:
 
 
 def _truth(log: Path) -> dict[str, np.ndarray]:
-    with log.open("rb") as f:
-        rows = [json.loads(m.data) for _, _, m in
-                make_reader(f).iter_messages(topics=["/lapkit/truth"])]
+    rows = lapkit_rows(log, "/lapkit/truth")
     return {k: np.array([r[k] for r in rows], float) for k in rows[0]}
 
 

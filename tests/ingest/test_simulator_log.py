@@ -2,24 +2,20 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 import pytest
-from mcap.reader import make_reader
 
 from lapkit.ingest import ingest
+from tests._mcap import lapkit_rows
 
 LOG = Path(__file__).resolve().parents[2] / "sample_logs" / "thw_adaptive_muinit085.mcap"
 
 
 @pytest.mark.skipif(not LOG.is_file(), reason="sample log not present")
 def test_session_matches_simulation_truth():
-    truth = []
-    with LOG.open("rb") as f:  # read the truth topic with the mcap reader, not lapkit's
-        for _, _, message in make_reader(f).iter_messages(topics=["/lapkit/truth"]):
-            truth.append(json.loads(message.data))
+    truth = lapkit_rows(LOG, "/lapkit/truth")  # with the mcap reader, not lapkit's
     t_truth = np.array([row["t_s"] for row in truth])
     table = ingest([LOG], track="thunderhill_west").table
     t = table["t_s"].to_numpy()

@@ -38,6 +38,12 @@ CORNERING_MIN_S = 3.0
 SATURATION_SHARE = 0.9
 #: samples near saturation needed before friction counts as identified
 SATURATED_MIN_SAMPLES = 30
+#: the cornering stiffness is identified only with samples below this share of the friction
+#: circle (off the plateau, where the curve's shape depends on C), at least LINEAR_MIN_SAMPLES
+#: of them: a short lap whose near-pure-slip samples are all saturated says so instead of
+#: returning a stiffness the plateau cannot see (measured: +35 % on a 900 m lap)
+LINEAR_SHARE = 0.85
+LINEAR_MIN_SAMPLES = 20
 #: the lateral curve is fitted where the longitudinal force is small on both axles: rear
 #: |κ| below this, front brake force below this share of the axle load. Measured: with every
 #: cornering sample the wheel-speed slip ratio (median |κ| 0.035 on the two-lap sample log)
@@ -189,9 +195,19 @@ def fit_axle(front: bool, data: AxleData, prior_c: float, prior_mu: float
     coeff = np.abs(data.fy_body_n) / data.fz_n
     utilisation = coeff / mu_val
     near = int(np.count_nonzero(utilisation >= SATURATION_SHARE))
-    c_fit = ParameterFit(f"tyres.cornering_stiffness_{axle}_npr", c_val, "N/rad", prior_c,
-                         (c_val - half_c, c_val + half_c), rms_n, data.fz_n.size,
-                         data.segments, note=f"{axle} axle Fiala fit; residual RMS in N")
+    linear = int(np.count_nonzero(utilisation <= LINEAR_SHARE))
+    if linear >= LINEAR_MIN_SAMPLES and half_c > 0.0:
+        c_fit = ParameterFit(f"tyres.cornering_stiffness_{axle}_npr", c_val, "N/rad", prior_c,
+                             (c_val - half_c, c_val + half_c), rms_n, data.fz_n.size,
+                             data.segments, note=f"{axle} axle Fiala fit, {linear} samples "
+                             f"below {LINEAR_SHARE:.0%} of the circle; residual RMS in N")
+    else:
+        c_fit = ParameterFit(f"tyres.cornering_stiffness_{axle}_npr", None, "N/rad", prior_c,
+                             None, rms_n, data.fz_n.size, data.segments, identified=False,
+                             note=f"not identified: {linear} samples of the {axle} axle below "
+                                  f"{LINEAR_SHARE:.0%} of its friction circle in near-pure "
+                                  f"slip (needs {LINEAR_MIN_SAMPLES}): the curve below "
+                                  "saturation is unseen")
     lower = float(np.percentile(coeff, 99.5))
     if near >= SATURATED_MIN_SAMPLES:
         mu_fit = ParameterFit(f"tyres.mu_{axle}", mu_val, "-", prior_mu,
