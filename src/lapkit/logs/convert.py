@@ -70,7 +70,8 @@ def convert_json_channels(source: str | Path, target: str | Path | None = None, 
     if any(ch.schema_id in json_schemas for cid, ch in channels.items() if cid not in json_ids):
         raise LogError("a JSON channel's schema is shared with a non-JSON channel", source=src)
     string_def = md.msgdef_ros2(md.STRING).encode()
-    with atomic_path(dst, force=force or dst == src) as tmp, open(tmp, "wb") as g:
+    in_place = dst.resolve() == src.resolve()
+    with atomic_path(dst, force=force or in_place) as tmp, open(tmp, "wb") as g:
         w = Writer(g, chunk_size=chunk_size, compression=CompressionType[compression.upper()])
         w.start(profile=header.profile, library=header.library)
         for sid in sorted(schemas):
