@@ -10,6 +10,7 @@ import cantools
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
 from lapkit.logs import msgdefs, ncom
@@ -47,11 +48,11 @@ def test_mcap_reads_with_mcap_and_cantools(written):
     counts: dict[str, int] = {}
     steer = []
     with open(paths["mcap"], "rb") as f:
-        reader = make_reader(f)
-        for _, ch, msg in reader.iter_messages():
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, ch, _msg, ros in reader.iter_decoded_messages():
             counts[ch.topic] = counts.get(ch.topic, 0) + 1
             if ch.topic == "/lapkit/controller" and counts[ch.topic] == 1:
-                row = json.loads(msg.data)
+                row = json.loads(ros.data)  # a ROS 2 std_msgs/String carrying a JSON row
                 assert {"solve_time_s", "iterations", "status", "mu_front_est"} <= set(row)
     # the OxTS ROS 2 driver's default rates: IMU and NCOM at 100 Hz, NavSatFix 5 Hz,
     # velocity and odometry 10 Hz (every 20th / 10th sample, the first one included)

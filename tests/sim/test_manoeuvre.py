@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 
 from lapkit.sim.manoeuvre import ManoeuvreSettings, simulate_manoeuvre
 from lapkit.sim.record import to_rundata
@@ -52,9 +53,10 @@ def test_manoeuvre_log_has_pitch_and_truth(steps, lc500, tmp_path):
     path = write_log(tmp_path / "steps.mcap", run)
     truth = 0
     with open(path, "rb") as f:
-        for _, _ch, msg in make_reader(f).iter_messages(topics=["/lapkit/truth"]):
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])  # ROS 2 std_msgs/String
+        for _, _ch, _msg, ros in reader.iter_decoded_messages(topics=["/lapkit/truth"]):
             truth += 1
-            row = json.loads(msg.data)
+            row = json.loads(ros.data)
     assert truth == pytest.approx(run.n / 5, abs=1)
     assert {"dfz_n", "fz_fl_n", "mu_front", "speed_mps"} <= set(row)
 

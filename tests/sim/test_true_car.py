@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 
 from lapkit.reference.build import vehicle_hash
 from lapkit.sim.friction import load_profile
@@ -216,8 +217,9 @@ def test_cli_plant_end_to_end(tmp_path, lc500):
     assert summary["friction_profile"] == "nominal (μ 0.900)"
     rows = []
     with open(out, "rb") as f:
-        for _, _ch, msg in make_reader(f).iter_messages(topics=["/lapkit/truth"]):
-            rows.append(json.loads(msg.data))
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])  # ROS 2 std_msgs/String
+        for _, _ch, _msg, ros in reader.iter_decoded_messages(topics=["/lapkit/truth"]):
+            rows.append(json.loads(ros.data))
     assert len(rows) == 41  # 2 s at 20 Hz, both ends
     assert {r["mu_front"] for r in rows} == {0.9} and {r["mu_rear"] for r in rows} == {0.9}
     assert rows[-1]["t_s"] == pytest.approx(2.0)
