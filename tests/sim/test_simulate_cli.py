@@ -120,3 +120,19 @@ def test_nmpc_refuses_an_unknown_preset_before_building(lc500):
     """Nmpc(config="nosuch") fails first, before it needs the track or the reference."""
     with pytest.raises(InputError, match="unknown solver configuration 'nosuch'"):
         Nmpc(lc500, None, None, config="nosuch")
+
+
+def test_all_formats_names_are_write_alls(tmp_path):
+    """The names simulate checks up front are the ones lapkit.logs.write_all writes (a
+    1 s synthetic run), so no format escapes the check."""
+    from lapkit.cli.simulate_cmd import output_paths
+    from lapkit.logs import write_all
+    from lapkit.logs.synthetic import make_run
+    from lapkit.track import load_track
+
+    run = make_run(load_track("thunderhill_west"), duration_s=1.0, seed=0).run
+    written = {p.name for p in write_all(tmp_path / "run", run).values()}
+    for name in ("run.mcap", "run.log", "run_ros2"):
+        checked = output_paths(tmp_path / name, all_formats=True)
+        assert checked[-1].name == f"{name}.summary.json"
+        assert {p.name for p in checked[:-1]} == written
