@@ -135,6 +135,7 @@ def test_lookahead_matches_an_independent_integration(setup):
         assert x_la[IX[name]] == pytest.approx(y[IX[name]], abs=tol), name
 
 
+@pytest.mark.slow  # moved from the default run (its 5-minute budget)
 def test_short_closed_loop_stays_on_track_and_near_reference_time(setup):
     track, vehicle, reference = setup
     ctl = Nmpc(vehicle, track, reference, NmpcSettings(), config="ipopt-warm")

@@ -124,6 +124,7 @@ def _on_track(track, rec):
     return bool(np.all(e < wl) and np.all(e > -wr))
 
 
+@pytest.mark.slow  # moved from the default run (its 5-minute budget)
 def test_rti_closed_loop_matches_the_converged_controller_over_a_short_section(setup):
     """Model as plant, 60 m from s = 1000 m: the real-time iteration (one SQP step per call
     after a converged first call) stays on the asphalt, mostly takes single steps, and
@@ -170,6 +171,7 @@ def test_split_rti_feedback_is_the_rti_step_when_the_prediction_is_exact(setup):
     assert a.objective == pytest.approx(b.objective, rel=1e-9)
 
 
+@pytest.mark.slow  # moved from the default run (its 5-minute budget)
 def test_split_rti_closed_loop_answers_from_the_feedback_phase(setup):
     """The split RTI in closed loop over the section of the test above: on the asphalt, no
     failures, most calls answered by the QP alone, and the time of the one-phase RTI."""

@@ -97,6 +97,7 @@ def test_stage_states_and_end_node_match_an_independent_sdirk2_solve(setup):
         np.testing.assert_array_equal(w[lay.u(k)], w0[lay.u(k)])
 
 
+@pytest.mark.slow  # moved from the default run (its 5-minute budget)
 def test_consistent_warm_start_needs_fewer_ipopt_iterations(setup):
     """The same receding-horizon states (a short closed loop through a braking zone) solved
     by the compact IPOPT preset with and without it: fewer iterations in all, the same

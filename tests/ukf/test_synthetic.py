@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from scipy.integrate import solve_ivp
 
 from lapkit.model import IX, NX, NumericModel, VehicleModel, default_parameters
 from lapkit.ukf.synthetic import _integrator, simulate
 
 
+@pytest.mark.slow  # moved from the default run (its 5-minute budget)
 def test_rk4_steps_match_radau_on_the_stiff_model(lc500):
     # 0.1 s of limit cornering with wheel spin-up (stiff rear wheel-speed mode): the
     # generator's 0.5 ms RK4 against scipy's implicit Radau on the same equations.

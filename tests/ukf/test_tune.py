@@ -46,6 +46,7 @@ def test_cost_does_not_depend_on_the_worker_count(lc500, drop_lap):
     assert one > 0
 
 
+@pytest.mark.slow  # moved from the default run (its 5-minute budget)
 def test_tuning_lowers_the_cost_and_helps_on_held_out_data(lc500, drop_lap, held_out):
     runs = _dataset(drop_lap, 34.0, 56.0)  # the first 18 s of the low-friction stretch
     result = tune(lc500, runs, UNTUNED, TuneSettings(workers=2, maxiter=3))
