@@ -28,6 +28,17 @@ def simulate(
                                    help="adaptive (UKF feeds the NMPC) or fixed."),
     mu_init: float = typer.Option(None, "--mu-init", min=0.3, max=1.6,
                                   help="Initial friction guess (default: the vehicle's)."),
+    mu_init_front: float = typer.Option(None, "--mu-init-front", min=0.3, max=1.6,
+                                        help="Initial front friction (overrides --mu-init)."),
+    mu_init_rear: float = typer.Option(None, "--mu-init-rear", min=0.3, max=1.6,
+                                       help="Initial rear friction (overrides --mu-init)."),
+    static_brake_ratio: float = typer.Option(None, "--static-brake-ratio", min=0.05, max=20.0,
+                                             help="Impose τ_f/τ_r = R with load transfer off "
+                                                  "in the controller (else dynamic balance)."),
+    no_tau_bb: bool = typer.Option(False, "--no-tau-bb", help="The controller's model "
+                                   "without the brake-split yaw moment τ_bb."),
+    no_load_transfer: bool = typer.Option(False, "--no-load-transfer", help="The "
+                                          "controller's model without load transfer."),
     mu_profile: str = typer.Option("nominal", "--mu-profile",
                                    help="True friction: nominal, drop or a TOML table."),
     mu_limit: float = typer.Option(0.95, "--mu-limit", min=0.1, max=1.0,
@@ -106,8 +117,13 @@ def simulate(
                                              ReferenceSettings(mu_limit=mu_limit))
             bar.update(task, description="simulate", info="building the NMPC")
             settings = SimSettings(laps=laps, distance_m=distance, controller=controller,
-                                   mu_init=mu_init, mu_limit=mu_limit, solver=solver,
-                                   seed=seed, max_time_s=duration)
+                                   mu_init=mu_init, mu_init_front=mu_init_front,
+                                   mu_init_rear=mu_init_rear, mu_limit=mu_limit,
+                                   solver=solver, seed=seed, max_time_s=duration,
+                                   tau_bb=not no_tau_bb,
+                                   load_transfer=not (no_load_transfer
+                                                      or static_brake_ratio is not None),
+                                   static_brake_ratio=static_brake_ratio)
 
             def report(d):
                 bar.update(task, completed=d["s_m"] / d["end_s_m"],

@@ -73,6 +73,15 @@ class SimSettings:
     laps: float = 2.0
     controller: str = "adaptive"  #: "adaptive" (UKF feeds the NMPC) or "fixed"
     mu_init: float | None = None  #: initial friction guess of UKF and NMPC (None: nominal)
+    #: per-axle initial guesses (override ``mu_init``; the paper starts at 1.003 / 1.04)
+    mu_init_front: float | None = None
+    mu_init_rear: float | None = None
+    #: the controller's model switches (the paper's comparisons, NmpcSettings): the yaw moment
+    #: of the brake split τ_bb, the dynamic load transfer, and a static brake ratio τ_f/τ_r
+    #: (imposed with load transfer off)
+    tau_bb: bool = True
+    load_transfer: bool = True
+    static_brake_ratio: float | None = None
     mu_limit: float = 0.95
     solver: str = "ipopt-warm"
     seed: int = 0
@@ -110,7 +119,9 @@ class SimSettings:
         positive = {"laps": self.laps, "plant_dt_s": self.plant_dt_s,
                     "nmpc_rate_hz": self.nmpc_rate_hz, "ukf_rate_hz": self.ukf_rate_hz,
                     "lowlevel_rate_hz": self.lowlevel_rate_hz, "log_rate_hz": self.log_rate_hz,
-                    "mu_init": self.mu_init, "max_time_s": self.max_time_s,
+                    "mu_init": self.mu_init, "mu_init_front": self.mu_init_front,
+                    "mu_init_rear": self.mu_init_rear,
+                    "static_brake_ratio": self.static_brake_ratio, "max_time_s": self.max_time_s,
                     "distance_m": self.distance_m}
         for name, value in positive.items():
             if value is not None and not value > 0:  # NaN too
@@ -118,6 +129,16 @@ class SimSettings:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def initial_friction(vehicle, settings: SimSettings) -> tuple[float, float]:
+    """The UKF's and the NMPC's first friction per axle: ``mu_init_front/rear``, else
+    ``mu_init``, else the vehicle's."""
+    common = settings.mu_init
+    front = settings.mu_init_front if settings.mu_init_front is not None else common
+    rear = settings.mu_init_rear if settings.mu_init_rear is not None else common
+    return (vehicle.tyres.mu_front if front is None else front,
+            vehicle.tyres.mu_rear if rear is None else rear)
 
 
 @dataclass
@@ -378,15 +399,16 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
     truth = vehicle if plant_vehicle is None else plant_vehicle
     friction = friction or constant(truth.tyres.mu_front, truth.tyres.mu_rear, "nominal")
     source = PlantSource(vehicle, track, reference, st, ps, friction, plant_vehicle=truth)
-    ctl = nmpc or Nmpc(vehicle, track, reference, NmpcSettings(mu_limit=st.mu_limit),
+    ctl = nmpc or Nmpc(vehicle, track, reference, NmpcSettings(
+        mu_limit=st.mu_limit, tau_bb=st.tau_bb, load_transfer=st.load_transfer,
+        static_brake_ratio=st.static_brake_ratio),
                        config=st.solver)
     ukf_kw = {}
     if st.ukf_process_noise_psd is not None:
         ukf_kw["process_noise_psd"] = tuple(st.ukf_process_noise_psd)
     if st.ukf_initial_friction_variance is not None:
         ukf_kw["initial_friction_variance"] = float(st.ukf_initial_friction_variance)
-    mu0 = (vehicle.tyres.mu_front if st.mu_init is None else st.mu_init,
-           vehicle.tyres.mu_rear if st.mu_init is None else st.mu_init)
+    mu0 = initial_friction(vehicle, st)
     rates = LoopRates(dt_s=st.plant_dt_s, nmpc_hz=st.nmpc_rate_hz, ukf_hz=st.ukf_rate_hz,
                       lowlevel_hz=st.lowlevel_rate_hz)
     stack = ControlStack(ctl, LowLevel(vehicle, ps, st), source.road,
