@@ -53,6 +53,7 @@ def test_track_info_json_and_unknown_track():
     assert "Traceback" not in result.stderr
 
 
+@pytest.mark.slow  # moved from the default run (its 5-minute budget)
 def test_track_plot_writes_and_refuses_overwrite(tmp_path):
     out = tmp_path / "zandvoort.png"
     lapkit("track", "plot", "zandvoort", "-o", str(out))

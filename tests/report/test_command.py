@@ -21,12 +21,12 @@ def _copy_replay(src, dst_dir, name="other"):
 
 
 def test_writes_html_and_pdf_and_refuses_to_overwrite(report_inputs, tmp_path):
-    sample, _, replay, ref = report_inputs
+    sample, _, replay, _ = report_inputs
     out = tmp_path / "r.html"
-    code, err = run_main("report", sample, "--replay", replay, "--reference", ref, "-o", out,
-                         "--pdf", "--title", "T1 braking")
+    code, err = run_main("report", sample, "--replay", replay, "-o", out, "--pdf", "--title",
+                         "T1 braking")
     assert code == 0, err
-    assert out.is_file() and out.with_suffix(".pdf").is_file()
+    assert out.is_file() and out.with_suffix(".pdf").read_bytes()[:5] == b"%PDF-"
     assert "<title>T1 braking</title>" in out.read_text(encoding="utf-8")
     before = out.stat().st_mtime_ns
     code, err = run_main("report", sample, "-o", out)

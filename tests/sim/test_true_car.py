@@ -41,6 +41,7 @@ def k_runs(lc500):
             for k in (2.2, 4.5)}
 
 
+@pytest.mark.slow  # moved from the default run (its 5-minute budget)
 def test_load_transfer_rate_reaches_the_plant(k_runs, lc500):
     """A brake step (1500 / 1000 N m) on each plant. From the truth topic (20 Hz): the mean
     delay ∫(h/L F_x − dF_z) dt / ΔdF_z of the load transfer behind its target is 1/k (any
@@ -87,6 +88,7 @@ def test_load_transfer_rate_reaches_the_plant(k_runs, lc500):
     assert steady[2.2] == pytest.approx(steady[4.5], rel=0.02)
 
 
+@pytest.mark.slow  # moved from the default run (its 5-minute budget)
 def test_cornering_stiffness_reaches_the_plant(lc500):
     """A slow steer ramp at 22 m/s on plants with the front axle's cornering stiffness ×1.2
     and the rear's ×0.8 and the other way round. The Fiala tyre's utilisation fixes
@@ -127,6 +129,7 @@ def wet(lc500):
     return lc500.replace(tyres__mu_front=0.9, tyres__mu_rear=0.9, name="lc500-wet")
 
 
+@pytest.mark.slow  # moved from the default run (its 5-minute budget)
 def test_plant_friction_is_the_truth_the_model_keeps_its_own(thw_reference, wet):
     """12 m closed loop on a plant with friction 0.9: the plant drives on 0.9 (samples, the
     truth topic, the UKF's truth column) while the NMPC and the UKF start from the model's
