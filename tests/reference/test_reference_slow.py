@@ -1,8 +1,8 @@
-"""Slow reference checks (run by `commands/test --slow`): grid convergence, other tracks."""
+"""Slow reference checks (run by `commands/test --slow`): grid convergence and a narrow track.
+Other tracks (Zandvoort flat, Mount Panorama 3-D) are measured by bench/reference.py."""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from lapkit.reference import ReferenceSettings, solve_min_time
@@ -18,19 +18,6 @@ def test_halving_ds_changes_lap_time_by_less_than_0_3_percent():
     coarse = solve_min_time(track, vehicle, ReferenceSettings(ds_m=3.0))
     fine = solve_min_time(track, vehicle, ReferenceSettings(ds_m=1.5))
     assert abs(fine.lap_time_s / coarse.lap_time_s - 1.0) < 3e-3
-
-
-@pytest.mark.parametrize("name", ["mount_panorama"])  # flat Zandvoort: bench/reference.py
-def test_converges_on_flat_and_3d_tracks_near_the_point_mass_limit(name):
-    track, vehicle = load_track(name), load_preset("lc500")
-    settings = ReferenceSettings(ds_m=3.0)
-    out = solve_min_time(track, vehicle, settings)
-    assert out.success
-    mu = 0.5 * (vehicle.tyres.mu_front + vehicle.tyres.mu_rear)
-    pm = solve_point_mass_lap(track, vehicle, mu_limit=settings.mu_limit, mu=mu, ds_m=3.0)
-    assert 0.99 < out.lap_time_s / pm.lap_time_s < 1.06
-    if name == "mount_panorama":
-        assert np.ptp(out.params[:, 3]) > 0.2  # the grade really varies along this lap
 
 
 def test_narrower_usable_width_still_converges_near_the_point_mass_limit():
