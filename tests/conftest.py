@@ -115,3 +115,12 @@ def sample_session_path(tmp_path_factory):
     path = tmp_path_factory.mktemp("replay") / "muinit085.parquet"
     ingest([SAMPLE_800M], track="thunderhill_west").write(path)
     return path
+
+
+@pytest.fixture
+def cli():
+    """``cli(*args) -> (exit code, stdout, stderr)``: lapkit's console entry point in this
+    process (tests/logs, tests/ingest)."""
+    from tests._cli import run_main_output
+
+    return run_main_output

@@ -15,8 +15,8 @@ pytestmark = pytest.mark.slow  # L-BFGS-B over the UKF (≈ 20 evaluations)
 
 def test_tuned_noise_lowers_the_cost_it_is_judged_by(sample_session_path, lc500, tmp_path):
     from lapkit.calibrate import ukf_noise, write_calibration
+    from lapkit.calibrate.output import read_ukf_noise
     from lapkit.calibrate.run import drag_free_ax
-    from lapkit.cli.replay_cmd import _tuned_noise
     from lapkit.ukf.tune import TuneSettings, tuning_cost
 
     s = Session.load(sample_session_path)
@@ -37,4 +37,4 @@ def test_tuned_noise_lowers_the_cost_it_is_judged_by(sample_session_path, lc500,
     paths = write_calibration(result, tmp_path / "car.toml")
     block = json.loads(paths["json"].read_text())["ukf"]
     assert block["cost"] == pytest.approx(res.cost)
-    assert _tuned_noise(paths["json"]) == pytest.approx(tuple(res.settings.process_noise_psd))
+    assert read_ukf_noise(paths["json"]) == pytest.approx(tuple(res.settings.process_noise_psd))

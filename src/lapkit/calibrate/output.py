@@ -110,3 +110,18 @@ def write_calibration(result: CalibrationResult, path: str | Path, *,
         if "tyres" in parts:
             tyre_figure(result).savefig(tmp["tyres"], format="png", dpi=90)
     return written
+
+
+def read_ukf_noise(path: str | Path | None) -> tuple[float, ...] | None:
+    """The tuned process-noise PSDs of a calibration sidecar's ``ukf`` block (None when no
+    path is given), for ``lapkit replay --ukf-noise``."""
+    if path is None:
+        return None
+    try:
+        block = json.loads(Path(path).read_text()).get("ukf")
+    except (OSError, ValueError, AttributeError) as exc:
+        raise InputError(f"not a readable calibration sidecar ({exc})", source=path) from None
+    if not block or len(block.get("process_noise_psd") or []) != 5:
+        raise InputError("has no tuned UKF noise (run lapkit calibrate --only ukf)",
+                         source=path)
+    return tuple(float(v) for v in block["process_noise_psd"])

@@ -40,6 +40,7 @@ def replay(
     """Replay a log: what lapkit's NMPC and UKF would have done at every instant."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
+    from lapkit.calibrate.output import read_ukf_noise
     from lapkit.errors import InputError
     from lapkit.fileio import refuse_inputs
     from lapkit.ingest.session import Session
@@ -50,7 +51,7 @@ def replay(
 
     settings = ReplaySettings(config=config, rate_hz=rate_hz, ukf=ukf, mu_init=mu_init,
                               mu_limit=mu_limit, lap=lap, from_s_m=from_s, to_s_m=to_s,
-                              ukf_process_noise_psd=_tuned_noise(ukf_noise))
+                              ukf_process_noise_psd=read_ukf_noise(ukf_noise))
     outputs = check_outputs(output, force=force)
     refuse_inputs(outputs.values(), [session, session.with_suffix(".json"), reference,
                                      reference.with_suffix(".json")])
@@ -104,20 +105,3 @@ def replay(
     for w in result.meta["warnings"]:
         console.print(f"[yellow]warning:[/] {w}")
 
-
-def _tuned_noise(path: Path | None) -> tuple[float, ...] | None:
-    """The tuned process-noise PSDs of a calibration sidecar (None when not given)."""
-    import json
-
-    from lapkit.errors import InputError
-
-    if path is None:
-        return None
-    try:
-        block = json.loads(Path(path).read_text()).get("ukf")
-    except (OSError, ValueError, AttributeError) as exc:
-        raise InputError(f"not a readable calibration sidecar ({exc})", source=path) from None
-    if not block or len(block.get("process_noise_psd") or []) != 5:
-        raise InputError("has no tuned UKF noise (run lapkit calibrate --only ukf)",
-                         source=path)
-    return tuple(float(v) for v in block["process_noise_psd"])
