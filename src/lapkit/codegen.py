@@ -6,8 +6,10 @@ is stored as ``$LAPKIT_CACHE_DIR/codegen/<name>-<hash>.so`` and loaded on later 
 hash covers the CasADi version, the compiler flags and either the serialized CasADi function
 (:func:`compiled_function`) or the generated C source (:func:`compile_dependencies`, the NLP
 solvers' libraries). The NLP libraries are built with ``-march=native``: a cache directory is
-meant for one machine. Where no C compiler is found the callers fall back to CasADi's
-interpreted functions with a one-line :class:`CompileWarning`.
+meant for one machine (or one kind of node of a cluster). A file lock beside each entry
+(``.so.lock``) makes concurrent processes build a library once: the others wait for it.
+Where no C compiler is found the callers fall back to CasADi's interpreted functions with a
+one-line :class:`CompileWarning`.
 """
 
 from __future__ import annotations
@@ -67,6 +69,16 @@ def cached_path(name: str, key: str) -> Path:
     return codegen_dir() / f"{name}-{key}.so"
 
 
+def build_lock(target: Path):
+    """The lock of one cache entry: a file beside it (``<name>-<hash>.so.lock``), held while
+    the library is built, so that two processes (workers on one machine or on a shared file
+    system) never build the same library at once; the second waits and then loads it."""
+    from filelock import FileLock
+
+    target.parent.mkdir(parents=True, exist_ok=True)
+    return FileLock(str(target) + ".lock")
+
+
 def _compile_cached(name: str, key: str, generate, flags: tuple[str, ...]) -> Path:
     """``generate()`` writes ``<name>.c`` in the current directory; compile it to the cache."""
     target = cached_path(name, key)
@@ -74,14 +86,17 @@ def _compile_cached(name: str, key: str, generate, flags: tuple[str, ...]) -> Pa
         return target
     if find_compiler() is None:
         raise NoCompilerError("no C compiler (gcc/cc) found")
-    with tempfile.TemporaryDirectory(prefix="lapkit-codegen-") as tmp:
-        cwd = os.getcwd()
-        try:
-            os.chdir(tmp)
-            generate()
-        finally:
-            os.chdir(cwd)
-        _compile(Path(tmp) / f"{name}.c", target, flags)
+    with build_lock(target):
+        if target.is_file():  # built by another process while this one waited
+            return target
+        with tempfile.TemporaryDirectory(prefix="lapkit-codegen-") as tmp:
+            cwd = os.getcwd()
+            try:
+                os.chdir(tmp)
+                generate()
+            finally:
+                os.chdir(cwd)
+            _compile(Path(tmp) / f"{name}.c", target, flags)
     return target
 
 
@@ -107,7 +122,9 @@ def compile_dependencies(solver: ca.Function, name: str, *, extra: str = "",
         target = cached_path(name, digest.hexdigest()[:20])
         if target.is_file():
             return target
-        _compile(source, target, flags)
+        with build_lock(target):
+            if not target.is_file():  # else built by another process while this one waited
+                _compile(source, target, flags)
     return target
 
 
