@@ -91,6 +91,31 @@ def test_the_vehicle_file_overrides_only_what_was_fitted(calibrated, lc500):
     assert car.tyres.mu_front == pytest.approx(data["tyres"]["mu_front"])
 
 
+def test_a_vehicle_file_is_refined_and_inherited(two_laps, tmp_path, lc500):
+    """``--vehicle FILE.toml``: the priors are the file's, the output's base is the file (by
+    a path relative to the output), and what the fit does not touch keeps the file's value."""
+    (tmp_path / "cars").mkdir()
+    heavy = tmp_path / "cars" / "heavy.toml"
+    heavy.write_text('base = "lc500"\nname = "heavy"\n[chassis]\nmass_kg = 2110.0\n'
+                     '[load_transfer]\nk_1ps = 4.0\n')
+    out = tmp_path / "fits" / "car.toml"
+    out.parent.mkdir()
+    code, err = run_main("calibrate", two_laps, "--only", "k", "--vehicle", heavy, "-o", out)
+    assert code == 0, err
+    data = tomllib.loads(out.read_text())
+    assert data["base"] == "../cars/heavy.toml"
+    meta = json.loads(out.with_name("car.calibration.json").read_text())
+    assert meta["parameters"]["load_transfer.k_1ps"]["prior"] == 4.0
+    from lapkit.vehicle import resolve_vehicle
+
+    car = resolve_vehicle(str(out))
+    assert car.chassis.mass_kg == 2110.0  # from the file, through the base chain
+    assert car.tyres == lc500.tyres  # not fitted (--only k): the file's, i.e. the preset's
+    assert car.load_transfer.k_1ps == pytest.approx(data["load_transfer"]["k_1ps"])
+    code, err = run_main("calibrate", two_laps, "--vehicle", "nope", "-o", tmp_path / "x.toml")
+    assert code == 2 and "not a preset" in err and err.count("\n") == 1
+
+
 def test_missing_signals_are_said_and_the_rest_fitted(two_laps, tmp_path):
     s = Session.load(two_laps)
     no_pitch = tmp_path / "no_pitch.parquet"

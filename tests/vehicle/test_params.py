@@ -27,6 +27,27 @@ def test_base_preset_with_overrides(tmp_path, lc500):
     assert wet.chassis == lc500.chassis
 
 
+def test_base_may_be_another_vehicle_file(tmp_path, lc500, monkeypatch):
+    """A chain file → file → preset: each level's value wins over its base's; the base path
+    is relative to the file that names it, not to the working directory."""
+    (tmp_path / "cars").mkdir()
+    (tmp_path / "cars" / "wet.toml").write_text(
+        'base = "lc500"\nname = "wet"\n[tyres]\nmu_front = 0.7\nmu_rear = 0.75\n')
+    (tmp_path / "cars" / "wet_soft.toml").write_text(
+        'base = "wet.toml"\nname = "wet_soft"\n[tyres]\nmu_rear = 0.72\n')
+    monkeypatch.chdir(tmp_path)
+    car = load_vehicle(tmp_path / "cars" / "wet_soft.toml")
+    assert (car.name, car.tyres.mu_front, car.tyres.mu_rear) == ("wet_soft", 0.7, 0.72)
+    assert car.tyres.radius_m == lc500.tyres.radius_m and car.chassis == lc500.chassis
+    loop = tmp_path / "cars" / "loop.toml"
+    loop.write_text('base = "loop.toml"\n')
+    with pytest.raises(ParameterError, match="refers back to itself"):
+        load_vehicle(loop)
+    (tmp_path / "cars" / "dangling.toml").write_text('base = "absent.toml"\n')
+    with pytest.raises(ParameterError, match=r"base 'absent\.toml': .*no such file"):
+        load_vehicle(tmp_path / "cars" / "dangling.toml")
+
+
 @pytest.mark.parametrize(
     ("text", "needle"),
     [

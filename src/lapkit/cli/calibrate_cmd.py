@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import typer
@@ -13,7 +14,7 @@ def calibrate(
     sessions: list[Path] = typer.Argument(..., help="Session tables from `lapkit ingest` "
                                           "(.parquet): laps, manoeuvres, any mix."),
     vehicle: str = typer.Option("lc500", "--vehicle", help="The vehicle to refine: a preset "
-                                "name (written as the TOML's base)."),
+                                "name or a vehicle TOML (written as the output's base)."),
     only: str = typer.Option("k,tyres", "--only", help="What to fit, comma-separated: k, "
                              "tyres, ukf (the UKF's process noise by L-BFGS, minutes)."),
     workers: int = typer.Option(None, "--workers", min=1, max=64, help="Processes for the "
@@ -36,9 +37,15 @@ def calibrate(
     except ValueError:
         raise InputError(f"unknown part in {only!r} (known: "
                          f"{', '.join(p.value for p in Part)})", source="--only") from None
-    if vehicle not in list_presets():
-        raise InputError("calibrate refines a preset (the TOML's base must be one): "
-                         f"{', '.join(list_presets())}", source=vehicle)
+    if vehicle in list_presets():
+        base = vehicle
+    elif vehicle.lower().endswith(".toml"):
+        # the output inherits from the file: its path as seen from the output's folder
+        base = os.path.relpath(Path(vehicle).resolve(), output.resolve().parent)
+    else:
+        raise InputError("not a preset (" + ", ".join(list_presets()) + ") nor a vehicle "
+                         "file (.toml)", source="--vehicle")
+    vehicle_obj = resolve_vehicle(vehicle)
     lap_set = None
     if laps:
         try:
@@ -56,7 +63,7 @@ def calibrate(
             s = Session(s.table[keep].reset_index(drop=True), s.laps, s.meta, s.track)
         loaded.append((path.stem, s))
     with console.status("calibrate: fitting"):
-        result = run(loaded, resolve_vehicle(vehicle), base=vehicle, parts=parts,
+        result = run(loaded, vehicle_obj, base=base, parts=parts,
                      ukf_workers=workers)
     for why in result.skipped.values():
         console.print(f"[yellow]note:[/] {why}")

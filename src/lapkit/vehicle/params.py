@@ -2,9 +2,11 @@
 
 Every field is in SI units (the unit is in the field name). A vehicle file has one TOML table
 per dataclass below (``[chassis]``, ``[tyres]``, ...). A file may start with
-``base = "lc500"`` to inherit every value it does not set from a preset; without ``base`` it
-must set every key. Unknown keys, missing keys, wrong types and out-of-range values raise
-:class:`~lapkit.errors.ParameterError` naming the file and the key.
+``base = "lc500"`` to inherit every value it does not set from a preset — or ``base =
+"other.toml"``, another vehicle file (relative to this file's folder; it may have its own
+``base``) — without ``base`` it must set every key. Unknown keys, missing keys, wrong types
+and out-of-range values raise :class:`~lapkit.errors.ParameterError` naming the file and the
+key.
 """
 
 from __future__ import annotations
@@ -234,15 +236,28 @@ def _validate_consistency(source: str, p: VehicleParams) -> None:
         raise ParameterError("'chassis.cg_height_m' exceeds the track width", source)
 
 
-def vehicle_from_dict(data: dict[str, Any], source: str = "<dict>") -> VehicleParams:
-    """Build and validate :class:`VehicleParams` from a nested dict (a parsed TOML file)."""
+def vehicle_from_dict(data: dict[str, Any], source: str = "<dict>", *,
+                      folder: Path | None = None,
+                      _chain: tuple[Path, ...] = ()) -> VehicleParams:
+    """Build and validate :class:`VehicleParams` from a nested dict (a parsed TOML file);
+    ``folder``: where a ``base`` that names a file is looked for (default: the working
+    directory)."""
     data = dict(data)
     base: VehicleParams | None = None
     if "base" in data:
         base_name = data.pop("base")
         if not isinstance(base_name, str):
-            raise ParameterError("'base' must be a preset name", source)
-        base = load_preset(base_name)
+            raise ParameterError("'base' must be a preset name or a vehicle file", source)
+        if base_name.lower().endswith(".toml"):
+            base_path = ((folder or Path.cwd()) / base_name).resolve()
+            if base_path in _chain:
+                raise ParameterError(f"'base' = {base_name!r} refers back to itself", source)
+            try:
+                base = load_vehicle(base_path, _chain=_chain)
+            except ParameterError as err:
+                raise ParameterError(f"base {base_name!r}: {err}", source) from None
+        else:
+            base = load_preset(base_name)
     allowed = set(_SECTIONS) | set(_TOP_LEVEL)
     for key in data:
         if key not in allowed:
@@ -270,7 +285,7 @@ def vehicle_from_dict(data: dict[str, Any], source: str = "<dict>") -> VehiclePa
     return params
 
 
-def load_vehicle(path: str | Path) -> VehicleParams:
+def load_vehicle(path: str | Path, *, _chain: tuple[Path, ...] = ()) -> VehicleParams:
     """Load a vehicle TOML file (see module docstring)."""
     path = Path(path)
     try:
@@ -283,7 +298,8 @@ def load_vehicle(path: str | Path) -> VehicleParams:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ParameterError(f"not valid TOML ({err})", path) from err
-    return vehicle_from_dict(data, str(path))
+    return vehicle_from_dict(data, str(path), folder=path.parent,
+                             _chain=(*_chain, path.resolve()))
 
 
 def list_presets() -> list[str]:
