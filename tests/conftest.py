@@ -124,3 +124,12 @@ def cli():
     from tests._cli import run_main_output
 
     return run_main_output
+
+
+# -- parallel runs (pytest-xdist, commands/test): the tests that share the expensive session
+# fixtures (the Thunderhill reference solve, the simulator run and its replay: ≈ 90 s of
+# setup) run on one worker, so that no other worker builds them again
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if "thw_reference" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group("thw_reference"))
