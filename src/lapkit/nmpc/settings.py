@@ -31,7 +31,10 @@ class NmpcWeights:
     terminal_error: float = 1e-3  #: w_ėN, on (ė + k_e e)² ds_N
     k_sideslip_1ps: float = 5.0  #: k_β, first-order rate of the terminal sideslip, 1/s
     k_error_1ps: float = 1.0  #: k_ė, first-order rate of the terminal lateral error, 1/s
-    static_brake_ratio: float = 1e-7  #: on (τ_bf − r τ_br)² when a static ratio is imposed
+    #: on (τ_bf − r τ_br)² when a static ratio is imposed, 1/(N² m³). Measured through the
+    #: E1 zone (docs/reproduce.md): at 1e-7 a ratio of 5 sagged to 3.6 median (2.9 at p5)
+    #: once the front saturated; 1e-4 holds 3 and 5 within 0.1 % at the same lap time
+    static_brake_ratio: float = 1e-4
 
 
 @dataclass(frozen=True)
