@@ -15,8 +15,11 @@ import numpy as np
 
 from lapkit.errors import InputError
 
-#: The paper's Fig. 9 experiment: friction 1.0 everywhere except a stretch at 0.93 (a 7 %
-#: drop; :func:`load_profile` applies the factor to the plant's own friction).
+#: After the paper's Fig. 8 (the UKF's estimate on its hot lap, Sec. VI; Fig. 9 shows the
+#: slower speed it caused): the front estimate "drops as low as 0.93 compared to the
+#: reference trajectory value of 1.004" over s ≈ 2500–3300 m, an 800 m stretch in the middle
+#: of the 2-mile circuit. Here: an 800 m stretch in the middle of the short circuit at 0.93 ×
+#: the plant's friction on both axles (:func:`load_profile` applies the factor), 1.0 elsewhere.
 DROP_HIGH, DROP_LOW, DROP_START_M, DROP_END_M, DROP_RAMP_M = 1.0, 0.93, 900.0, 1700.0, 20.0
 DROP_FACTOR = DROP_LOW / DROP_HIGH
 
