@@ -17,6 +17,7 @@ from lapkit.cli.ingest_cmd import info, ingest
 from lapkit.cli.reference_cmd import reference
 from lapkit.cli.replay_cmd import replay
 from lapkit.cli.report_cmd import report
+from lapkit.cli.reproduce_cmd import reproduce
 from lapkit.cli.simulate_cmd import simulate
 from lapkit.cli.track_cmd import app as track_app
 from lapkit.cli.vehicle_cmd import app as vehicle_app
@@ -41,6 +42,7 @@ app.command("simulate")(simulate)
 app.command("replay")(replay)
 app.command("report")(report)
 app.command("calibrate")(calibrate)
+app.command("reproduce")(reproduce)
 
 
 def _version(value: bool) -> None:
