@@ -64,12 +64,14 @@ def written(synthetic, tmp_path_factory):
 # -- a short closed-loop simulator run (tests/sim and tests/replay), once per session ----------
 @pytest.fixture(scope="session")
 def short_sim_run(thw_reference):
-    """200 m of Thunderhill West with the simulator's defaults (NMPC ipopt-warm, UKF)."""
+    """200 m of Thunderhill West with the simulator's defaults but the converged NMPC
+    ``ipopt-warm`` (the default is the RTI; tests/replay replay this log with ipopt-warm and
+    compare the commands), UKF."""
     from lapkit.sim.loop import SimSettings, simulate_closed_loop
 
     track, vehicle, _, reference = thw_reference
     result = simulate_closed_loop(vehicle, track, reference,
-                                  SimSettings(distance_m=200.0, seed=3))
+                                  SimSettings(distance_m=200.0, seed=3, solver="ipopt-warm"))
     return track, vehicle, result
 
 

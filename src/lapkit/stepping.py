@@ -5,9 +5,11 @@ Clock: integer ticks of ``dt_s`` (the plant's 2 ms); the NMPC runs every ``1/nmp
 the UKF every ``1/ukf_hz`` (62.5 Hz, paper IV), the low level every ``1/lowlevel_hz`` (100 Hz).
 Within a tick the order is: NMPC (from the measurement of this tick), activation of the plans
 whose lookahead has elapsed, UKF, low level, then the source records and moves on. So the
-NMPC at an instant uses the friction the UKF estimated *before* it, and a plan takes effect
-``t_lookahead`` (50 ms) after its measurement — the time the paper budgets for the solve
-(III-B-1). The real solve time is measured and recorded but does not stall the clock.
+NMPC at an instant uses the friction the UKF estimated *before* it, and a plan takes effect a
+fixed ``plan_latency_s`` after its measurement (default ``t_lookahead``, 50 ms: the time the
+paper budgets for the solve, III-B-1; the simulator's default is one control period, the same
+50 ms at 20 Hz). The latency is deterministic: the real solve time is measured and recorded but
+neither stalls the clock nor delays the plan (solves longer than the latency are counted).
 
 A source (:class:`Source`) gives the measured state and the UKF's signals and takes the
 commands: :class:`lapkit.sim.loop.PlantSource` steps the four-wheel plant with them,
@@ -88,7 +90,8 @@ class ControlStack:
     they did (one row per NMPC instant, one per UKF step)."""
 
     def __init__(self, nmpc, low_level, road, *, ukf=None, adaptive: bool = True,
-                 mu_init: tuple[float, float], ukf_dt_s: float) -> None:
+                 mu_init: tuple[float, float], ukf_dt_s: float,
+                 plan_latency_s: float | None = None) -> None:
         self.nmpc, self.low, self.ukf = nmpc, low_level, ukf
         self.adaptive = adaptive and ukf is not None
         self.mu_ctl = [float(mu_init[0]), float(mu_init[1])]
@@ -98,8 +101,12 @@ class ControlStack:
         self.plans = PlansInForce(road)
         self.pending: list[tuple[float, int, object]] = []
         self.awaiting: int | None = None  #: solve whose plan took effect, command not yet
-        self.budget_s = nmpc.settings.lookahead_s
+        #: a plan takes effect this long after its measurement (None: the NMPC's lookahead)
+        self.budget_s = float(nmpc.settings.lookahead_s if plan_latency_s is None
+                              else plan_latency_s)
         self.overruns = 0
+        #: per row: the time its plan took effect (NaN: not yet, or no plan)
+        self.activation_times: list[float] = []
         self.solves: list[dict] = []
         self.ukf_rows: dict[str, list] = {k: [] for k in ("t_s", "valid", "mu_front_est",
                                                          "mu_rear_est", "dfz_n")}
@@ -127,6 +134,7 @@ class ControlStack:
             self.overruns += 1
         index = len(self.solves)
         self.pending.append((t_s + self.budget_s, index, res))
+        self.activation_times.append(math.nan)
         self.solves.append({
             "t_s": t_s, "s_m": s_m, "status": res.status,
             "status_code": STATUS_CODES.get(res.status, 9), "success": bool(res.success),
@@ -151,12 +159,14 @@ class ControlStack:
             "s0_m": nan, "mu_front_used": self.mu_ctl[0], "mu_rear_used": self.mu_ctl[1]})
         self.lookahead_states.append(None)
         self.results.append(None)
+        self.activation_times.append(math.nan)
 
     def activate(self, t_s: float) -> None:
         """Plans whose lookahead has elapsed take effect."""
         while self.pending and self.pending[0][0] <= t_s + 1e-9:
             _, index, res = self.pending.pop(0)
             self.plans.push(res.s_nodes_m, res.states, res.inputs)
+            self.activation_times[index] = t_s
             self.awaiting = index
 
     # -- the UKF ------------------------------------------------------------------------------
@@ -196,10 +206,25 @@ class ControlStack:
         return self.ukf.dfz_n if self.ukf is not None else 0.0
 
     # -- the low level ------------------------------------------------------------------------
+    def _targets(self, s: float) -> tuple[np.ndarray, np.ndarray]:
+        """The states and inputs of the plans in force at one ``s``: what
+        ``PlansInForce.states_at`` and ``inputs_at`` give (the newest plan covering ``s``, else
+        the reference; states linear, inputs held), with the same arithmetic for a scalar."""
+        for plan_s, plan_x, plan_u in self.plans.plans:
+            if plan_s[0] <= s <= plan_s[-1]:
+                j = int(np.searchsorted(plan_s, s, side="right")) - 1
+                i = min(max(j, 0), len(plan_s) - 2)
+                g0 = plan_s[i]
+                f = min(max((s - g0) / (plan_s[i + 1] - g0), 0.0), 1.0)
+                lo = plan_x[i]
+                return lo + f * (plan_x[i + 1] - lo), plan_u[min(max(j, 0), len(plan_u) - 1)]
+        ref = self.plans.reference
+        return ref.states_at(np.array([s]))[0], ref.inputs_at(np.array([s]))[0]
+
     def low_level(self, t_s: float, s_m: float, omega_rear: float, gear: int | None) -> dict:
         """The actuator commands from the plans in force at ``s_m``; the first command of a
         plan that just took effect is recorded with its solve."""
-        xt, ut = self.plans.states_at(s_m)[0], self.plans.inputs_at(s_m)[0]
+        xt, ut = self._targets(float(s_m))
         cmd = self.low.command(xt, ut, omega_rear, t_s, gear=gear)
         if self.awaiting is not None:
             row = self.solves[self.awaiting]
@@ -212,31 +237,51 @@ class ControlStack:
 
 def run_loop(source: Source, stack: ControlStack, rates: LoopRates, *, max_ticks: int,
              progress: Callable[[float], None] | None = None,
-             progress_every_s: float = 0.5) -> int:
-    """Run until the source is done (or ``max_ticks``); returns the ticks run."""
+             progress_every_s: float = 0.5, timing: dict[str, float] | None = None) -> int:
+    """Run until the source is done (or ``max_ticks``); returns the ticks run. ``timing``:
+    wall seconds added per part of the loop (``nmpc``, ``ukf``, ``low_level``, ``source``:
+    the source's own record-and-step)."""
     has_ukf = stack.ukf is not None
     n_nmpc, n_low = rates.every(rates.nmpc_hz), rates.every(rates.lowlevel_hz)
     n_ukf = rates.every(rates.ukf_hz) if has_ukf else 0
     n_progress = max(1, round(progress_every_s / rates.dt_s))
     start = source.ukf_start() if has_ukf else None
+    timed = timing is not None
+    if timed:
+        for key in ("nmpc", "ukf", "low_level", "source"):
+            timing.setdefault(key, 0.0)
+    clock = time.perf_counter
     tick = 0
     while tick <= max_ticks:
         t = tick * rates.dt_s
         if tick % n_nmpc == 0 and source.plan_wanted(t):
+            t0 = clock() if timed else 0.0
             x, reason = source.nmpc_state(t, stack.dfz_n)
             if reason:
                 stack.skip(t, source.s_m(t), reason)
             else:
                 stack.plan(t, x, source.s_m(t))
+            if timed:
+                timing["nmpc"] += clock() - t0
         stack.activate(t)
         if has_ukf and tick % n_ukf == 0:
+            t0 = clock() if timed else 0.0
             stack.ukf_step(t, source.ukf_signals(t, stack.dfz_n), start)
+            if timed:
+                timing["ukf"] += clock() - t0
         if tick % n_low == 0 and (source.drives or stack.awaiting is not None):
+            t0 = clock() if timed else 0.0
             omega, gear = source.low_level_inputs(t)
             source.apply(t, stack.low_level(t, source.s_m(t), omega, gear))
+            if timed:
+                timing["low_level"] += clock() - t0
         if progress is not None and tick % n_progress == 0:
             progress(t)
-        if not source.advance(t, stack):
+        t0 = clock() if timed else 0.0
+        going = source.advance(t, stack)
+        if timed:
+            timing["source"] += clock() - t0
+        if not going:
             break
         tick += 1
     return tick

@@ -1,5 +1,6 @@
-"""The settings a study varies (μ_lim, β_max, the cost weights, the edge clearance) are
-parameters of the compiled functions: one build serves every setting (issue 13).
+"""The settings a study varies (μ_lim, β_max, the cost weights, the edge clearance; the model
+switches τ_bb, load transfer and a static brake ratio; the lookahead) are parameters of the
+compiled functions: one build serves every setting (issues 13, 17).
 
 The cache keys are read with nothing compiled: ``lapkit.codegen`` generates the C code (cheap)
 and hashes it; its compile step is replaced by a recorder here."""
@@ -60,10 +61,16 @@ def _library_names(setup, settings, monkeypatch, tmp_path, configs=CONFIGS) -> l
     return names
 
 
+#: and the model switches of the paper's comparisons and another lookahead (issue 17: a study
+#: point with a static brake ratio, no τ_bb or a longer plan latency reuses the libraries too)
+STUDY_SWITCHES = dataclasses.replace(STUDY, tau_bb=False, load_transfer=False,
+                                     static_brake_ratio=1.3, lookahead_s=0.1)
+
+
 @pytest.mark.slow  # generates the C code of nine libraries (≈ 20 s), compiles none
 def test_one_build_serves_every_setting(setup, monkeypatch, tmp_path):
     default = _library_names(setup, NmpcSettings(), monkeypatch, tmp_path)
-    study = _library_names(setup, STUDY, monkeypatch, tmp_path)
+    study = _library_names(setup, STUDY_SWITCHES, monkeypatch, tmp_path)
     # the IPOPT full/compact, fatrop, RTI stage (4) and Newton libraries (the consistent
     # warm start's is the RTI's) and the lookahead (every configuration's)
     assert len(set(default)) == 9

@@ -36,8 +36,9 @@ def runs(thw_reference):
     for name, switches in (("dynamic", {}),
                            ("static", {"load_transfer": False, "static_brake_ratio": 1.0}),
                            ("no_tau_bb", {"tau_bb": False})):
+        # measured with the converged controller (docs/simulator.md)
         out[name] = simulate_closed_loop(vehicle, track, reference,
-                                         SimSettings(**ZONE, **switches))
+                                         SimSettings(**ZONE, **switches, solver="ipopt-warm"))
     return out
 
 
@@ -60,7 +61,7 @@ def test_the_switches_from_the_command_line(tmp_path):
     out = tmp_path / "run.mcap"
     code, err = run_main("simulate", "--distance", 20, "--mu-init-front", 1.003,
                          "--mu-init-rear", 1.04, "--no-tau-bb", "--no-load-transfer",
-                         "-o", out)
+                         "--solver", "ipopt-warm", "-o", out)
     assert code == 0, err
     first = lapkit_rows(out, "/lapkit/controller")[0]
     # the paper's initial guesses reach the first solve (7 significant digits in the log)

@@ -139,7 +139,8 @@ def test_plant_friction_is_the_truth_the_model_keeps_its_own(thw_reference, wet)
 
     track, vehicle, _, reference = thw_reference
     result = simulate_closed_loop(vehicle, track, reference,
-                                  SimSettings(distance_m=12.0, seed=3), plant_vehicle=wet)
+                                  SimSettings(distance_m=12.0, seed=3, solver="ipopt-warm"),
+                                  plant_vehicle=wet)
     s = result.samples
     assert np.all(s["mu_front"] == 0.9) and np.all(s["mu_rear"] == 0.9)
     assert np.all(result.ukf["mu_front_true"] == 0.9)

@@ -43,7 +43,10 @@ def simulate(
                                    help="True friction: nominal, drop or a TOML table."),
     mu_limit: float = typer.Option(0.95, "--mu-limit", min=0.1, max=1.0,
                                    help="Fraction of the estimated friction the NMPC uses."),
-    solver: str = typer.Option("ipopt-warm", "--solver", help="NMPC solver configuration."),
+    solver: str = typer.Option("rti-hpipm", "--solver",
+                               help="NMPC solver configuration (lapkit.nmpc.PRESETS; default "
+                                    "the real-time iteration; ipopt-warm: the converged "
+                                    "interior point, ≈ 25× slower)."),
     seed: int = typer.Option(0, "--seed", help="Sensor-noise seed."),
     manoeuvre: str = typer.Option(None, "--manoeuvre",
                                   help="steps | ramp-steer: open-loop calibration run."),

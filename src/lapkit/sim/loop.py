@@ -1,11 +1,14 @@
 """The closed loop: plant at 500 Hz, low-level layer at 100 Hz, UKF at 62.5 Hz, NMPC at 20 Hz.
 
 Timing (docs/simulator.md §2). The NMPC is called at ``t_k`` with the measurement of ``t_k``;
-:meth:`lapkit.nmpc.Nmpc.plan` integrates it ``t_lookahead`` (50 ms) ahead and plans from there.
-The new plan is **activated at ``t_k + t_lookahead``** — the time the paper budgets for the
-solve — and until then the low-level layer keeps following the previous plan (which covers
-that stretch: it is 120 m long). The real solve time is measured and recorded but does not
-stall simulated time; solves longer than the budget are counted (``overruns``).
+:meth:`lapkit.nmpc.Nmpc.plan` integrates it ``t_lookahead`` ahead and plans from there. The new
+plan is **activated at ``t_k + plan_latency_s``** (``SimSettings.plan_latency_s``, default one
+control period: 50 ms at 20 Hz, the time the paper budgets for the solve; the NMPC's lookahead
+is set to the same time, so a plan starts where the car is when it takes effect), and until
+then the low-level layer keeps following the previous plan (which covers that stretch: it is
+120 m long). The latency is fixed and deterministic: the real solve time is measured and
+recorded but does not stall simulated time or delay the plan; solves longer than the latency
+are counted (``overruns``).
 
 Two vehicles: the **model** (``vehicle``: what the NMPC, the low level and the UKF believe)
 and the **plant** (``plant_vehicle``, default the same: the true car the four-wheel plant
@@ -20,6 +23,7 @@ the engine gives in that gear.
 
 from __future__ import annotations
 
+import bisect
 import math
 import time
 from collections.abc import Callable
@@ -30,6 +34,7 @@ import numpy as np
 from lapkit.errors import ParameterError
 from lapkit.model import IX, NX, STATE_NAMES
 from lapkit.model.wheel_speed import rear_wheel_speed
+from lapkit.nmpc.buffered import BufferedFunction
 from lapkit.road import RoadSampler
 from lapkit.sim.friction import FrictionProfile, constant
 from lapkit.sim.plant import NPP, PP, PX, CompiledStep, Plant, PlantSettings, describe_vehicles
@@ -83,9 +88,14 @@ class SimSettings:
     load_transfer: bool = True
     static_brake_ratio: float | None = None
     mu_limit: float = 0.95
-    solver: str = "ipopt-warm"
+    #: the NMPC's solver configuration (lapkit.nmpc.PRESETS): the real-time iteration, whose
+    #: closed-loop lap is 1.0007× the converged controller's (docs/nmpc.md)
+    solver: str = "rti-hpipm"
     seed: int = 0
     nmpc_rate_hz: float = 20.0
+    #: a plan takes effect this long after its measurement (fixed, deterministic; the NMPC's
+    #: lookahead is set to it). None: one control period, ``1 / nmpc_rate_hz`` (50 ms)
+    plan_latency_s: float | None = None
     ukf_rate_hz: float = 62.5
     lowlevel_rate_hz: float = 100.0
     log_rate_hz: float = 100.0
@@ -126,6 +136,18 @@ class SimSettings:
         for name, value in positive.items():
             if value is not None and not value > 0:  # NaN too
                 raise ParameterError(f"must be > 0, got {value}", source=name)
+        latency = self.plan_latency_s
+        if latency is not None:
+            steps = round(latency / self.plant_dt_s) if math.isfinite(latency) else -1
+            if not latency >= 0 or abs(steps * self.plant_dt_s - latency) > 1e-9:
+                raise ParameterError(f"must be >= 0 s and a whole number of {self.plant_dt_s} s "
+                                     f"plant steps, got {latency}", source="plan_latency_s")
+
+    @property
+    def latency_s(self) -> float:
+        """The plan latency in force: ``plan_latency_s``, else one control period."""
+        return (1.0 / self.nmpc_rate_hz if self.plan_latency_s is None
+                else float(self.plan_latency_s))
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -171,26 +193,31 @@ class LowLevel:
                 t: float, gear: int | None = None) -> dict:
         """Commands at time ``t``; the gear from the shift logic, or ``gear`` when the car's
         is known (a log)."""
+        # the engine's torque in every gear at this wheel speed, once for both uses
+        by_gear = self.pt.drive_torque_by_gear_nm(max(omega_rear, 0.1))[0]
         if gear is not None:
             self.gear = gear
         else:
-            want = int(self.pt.select_gear(max(omega_rear, 0.1))[0])
+            want = int(np.argmax(by_gear)) + 1  # PowertrainModel.select_gear's rule
             if want != self.gear and t - self.last_shift_t >= self.min_shift:
                 self.gear, self.last_shift_t = want, t
         return actuator_command(self.v, self.pt, x_target, u_target, gear=self.gear,
-                                omega_rear=omega_rear, lags_s=self.lags if self.lead else None)
+                                omega_rear=omega_rear, lags_s=self.lags if self.lead else None,
+                                by_gear=by_gear)
 
 
 def actuator_command(vehicle, powertrain: PowertrainModel, x_target: np.ndarray,
                      u_target: np.ndarray, *, gear: int, omega_rear: float,
-                     lags_s: np.ndarray | None) -> dict:
+                     lags_s: np.ndarray | None, by_gear: np.ndarray | None = None) -> dict:
     """The low level's actuator commands from a plan's targets at the current s: the plan's
     actuator states (δ, τ, τ_brake,f, τ_brake,r), led by ``lags_s · rate`` when ``lags_s`` is
-    given, clipped to the steering range, the engine envelope in ``gear`` and brakes ≤ 0."""
+    given, clipped to the steering range, the engine envelope in ``gear`` and brakes ≤ 0.
+    ``by_gear``: the drive torque in every gear at ``omega_rear`` if known already."""
     act = np.asarray(x_target, float)[7:11].copy()
     if lags_s is not None:
         act = act + lags_s * np.asarray(u_target, float)
-    by_gear = powertrain.drive_torque_by_gear_nm(max(omega_rear, 0.1))[0]
+    if by_gear is None:
+        by_gear = powertrain.drive_torque_by_gear_nm(max(omega_rear, 0.1))[0]
     tau_max = float(by_gear[gear - 1])
     steer = float(np.clip(act[0], -vehicle.steering.max_angle_rad,
                           vehicle.steering.max_angle_rad))
@@ -235,6 +262,60 @@ def record_sample(samples: dict[str, list], t: float, cmd: dict, xp: np.ndarray,
         samples.setdefault(key, []).append(value)
 
 
+class ScalarRoad:
+    """:meth:`lapkit.road.RoadSampler.road` at one ``s``, in plain Python floats: the same
+    tables (the sampler's track grid, the reference's own grid, periodic) and the same
+    arithmetic, so the same values to the last bit, ≈ 10× cheaper than the array call the
+    plant loop would make 500 times a simulated second."""
+
+    NAMES = (*RoadSampler.FIELDS, "ay_ff_mps2")
+
+    def __init__(self, sampler: RoadSampler) -> None:
+        self.sampler = sampler
+        n = len(sampler._s)
+        self._rows = [tuple(map(float, row)) for row in sampler.grid_rows(0, n)]
+        self._n_max = n - 2
+        self._L, self._step, self._closed = sampler.length_m, sampler.step_m, sampler.closed
+        ref = sampler.reference_result
+        self._ref = ref is not None
+        if self._ref:
+            values = ref.table["ay_mps2"].to_numpy(dtype=float)
+            self._ref_L = float(ref.length_m)
+            self._ref_s = [float(v) for v in np.append(ref.s_m, self._ref_L)]
+            self._ay = [float(v) for v in np.append(values, values[0])]
+
+    def __call__(self, s: float) -> tuple[float, ...]:
+        """The values of :attr:`NAMES` at ``s``."""
+        L = self._L
+        sw = s % L if self._closed else min(max(s, 0.0), L)
+        t = sw / self._step
+        i = min(int(t), self._n_max)
+        f = t - i
+        lo, hi = self._rows[i], self._rows[i + 1]
+        out = [a + f * (b - a) for a, b in zip(lo, hi, strict=True)]
+        ay = 0.0
+        if self._ref:
+            L = self._ref_L
+            sw = s - math.floor(s / L) * L
+            grid = self._ref_s
+            j = min(max(bisect.bisect_right(grid, sw) - 1, 0), len(grid) - 2)
+            g0 = grid[j]
+            f = (sw - g0) / (grid[j + 1] - g0)
+            a = self._ay[j]
+            ay = a + f * (self._ay[j + 1] - a)
+        out.append(ay)
+        return tuple(out)
+
+
+#: positions in the plant's parameter vector: friction, road (in ScalarRoad's order), commands
+_P_ROAD = [PP[name] for name in ("curvature_1pm", "grade_rad", "bank_rad", "dgrade_1pm")]
+_ROAD_IN_P = [ScalarRoad.NAMES.index(name) for name in ("curvature_1pm", "grade_rad",
+                                                         "bank_rad", "dgrade_1pm")]
+_P_CMD = [(PP[name], name) for name in ("steer_cmd_rad", "drive_torque_cmd_nm",
+                                        "brake_torque_front_cmd_nm",
+                                        "brake_torque_rear_cmd_nm")]
+
+
 class PlantSource:
     """The four-wheel plant as the stepping loop's source (:mod:`lapkit.stepping`): truth
     plus seeded sensor noise in, the low level's commands applied through the actuator lags,
@@ -254,8 +335,10 @@ class PlantSource:
         self.roll_front_model = (ps.roll_front_share if ps.roll_front_share is not None
                                  else c.cg_to_rear_axle_m / c.wheelbase_m)
         self._step = CompiledStep(self.plant)
-        self._axle_torques = self.plant.f_axle_torques
+        self._axle_torques = BufferedFunction(self.plant.f_axle_torques)
         self.road = RoadSampler(track, reference)
+        self._road_at = ScalarRoad(self.road)
+        self._constant_mu = (friction.s_m.size == 1)
         self.rng = np.random.default_rng(st.seed)
         self.L = track.length_m
         self.end_s = st.s0_m + (st.distance_m if st.distance_m is not None
@@ -264,11 +347,35 @@ class PlantSource:
         self.xp = self._flying_start(reference)
         self.p = np.zeros(NPP)
         self.command: dict | None = None
-        self.samples: dict[str, list] = {}
+        #: the 100 Hz samples: per row the loop's scalars (``_ROW_NAMES``), the plant state
+        #: and its inputs (columns made at the end, :meth:`sample_columns`)
+        self._rows: list[tuple] = []
+        self._row_x: list[np.ndarray] = []
+        self._row_p: list[np.ndarray] = []
         self.ukf_truth: dict[str, list] = {"mu_front_true": [], "mu_rear_true": []}
         self.tick = 0
         self._here_s = math.nan
         self._here: dict[str, float] = {}
+        self._here_values: tuple[float, ...] = ()
+        #: wall seconds of the plant steps and the recording (bench/simulate.py), or None
+        self.timing: dict[str, float] | None = None
+
+    _ROW_NAMES = ("t_s", "gear", "engine_torque_cmd_nm", "engine_speed_radps", "mu_front_est",
+                  "mu_rear_est", "mu_front_ctl", "mu_rear_ctl")
+
+    @property
+    def samples(self) -> dict[str, np.ndarray]:
+        """The recorded 100 Hz samples as columns: the loop's scalars, then the plant state
+        and its inputs by their ``PX``/``PP`` names (:func:`record_sample`'s layout)."""
+        out: dict[str, np.ndarray] = {}
+        if not self._rows:
+            return out
+        for j, name in enumerate(self._ROW_NAMES):
+            out[name] = np.asarray([row[j] for row in self._rows])
+        X, P = np.vstack(self._row_x), np.vstack(self._row_p)
+        out.update({name: X[:, i].copy() for name, i in PX.items()})
+        out.update({name: P[:, i].copy() for name, i in PP.items()})
+        return out
 
     def _flying_start(self, reference) -> np.ndarray:
         """The reference's state at ``s0`` as the plant's."""
@@ -289,13 +396,27 @@ class PlantSource:
         self._dfz0 = float(xr[IX["dfz_n"]])
         return xp
 
-    def road_here(self) -> dict[str, float]:
-        """The road (and feed-forward a_y) at the car's s, sampled once per tick."""
+    def _road_values(self) -> tuple[float, ...]:
+        """:class:`ScalarRoad`'s values at the car's s, sampled once per tick."""
         s = float(self.xp[PX["s_m"]])
         if s != self._here_s:
-            self._here = {k: float(v[0]) for k, v in self.road.road(s).items()}
+            self._here_values = self._road_at(s)
+            self._here = None
             self._here_s = s
+        return self._here_values
+
+    def road_here(self) -> dict[str, float]:
+        """The road (and feed-forward a_y) at the car's s, sampled once per tick."""
+        values = self._road_values()
+        if self._here is None:
+            self._here = dict(zip(ScalarRoad.NAMES, values, strict=True))
         return self._here
+
+    def _friction_here(self) -> tuple[float, float]:
+        f = self.friction
+        if self._constant_mu:
+            return float(f.mu_front[0]), float(f.mu_rear[0])
+        return f.at(float(self.xp[PX["s_m"]]))
 
     # -- the Source protocol -------------------------------------------------------------------
     def s_m(self, t_s: float | None = None) -> float:
@@ -335,7 +456,7 @@ class PlantSource:
         xm = self._measure(dfz_n)
         xp = self.xp
         if self.st.ukf_actual_torques and self.command is not None:
-            torques = np.asarray(self._axle_torques(xp, self.p)).ravel()
+            torques = self._axle_torques(xp, self.p)[0]
         else:
             torques = xp[[PX["drive_torque_nm"], PX["brake_torque_front_nm"],
                           PX["brake_torque_rear_nm"]]]
@@ -348,7 +469,7 @@ class PlantSource:
                   "brake_torque_rear_nm": torques[2], **road}
         w = np.array([values[name] for name in UKF_INPUT_NAMES])
         z = xm[[IX["yaw_rate_radps"], IX["speed_mps"], IX["sideslip_rad"]]]
-        mu_f, mu_r = self.friction.at(self.s_m())
+        mu_f, mu_r = self._friction_here()
         self.ukf_truth["mu_front_true"].append(mu_f)
         self.ukf_truth["mu_rear_true"].append(mu_r)
         return w, z
@@ -358,24 +479,36 @@ class PlantSource:
 
     def apply(self, t_s: float, command: dict) -> None:
         self.command = command
+        p = self.p
+        for i, name in _P_CMD:
+            p[i] = command[name]
 
     def advance(self, t_s: float, stack) -> bool:
+        timing = self.timing
         xp, cmd, p = self.xp, self.command, self.p
-        road = self.road_here()
-        mu_f, mu_r = self.friction.at(self.s_m())
-        values = {"mu_front": mu_f, "mu_rear": mu_r, **road, **cmd}
-        for name, i in PP.items():
-            p[i] = values[name]
+        road = self._road_values()
+        p[0], p[1] = self._friction_here()  # PP: mu_front, mu_rear first
+        for i, j in zip(_P_ROAD, _ROAD_IN_P, strict=True):
+            p[i] = road[j]
+        p[PP["ay_ff_mps2"]] = road[-1]
         if self.tick % self.log_every == 0:
+            t0 = time.perf_counter() if timing is not None else 0.0
             ukf = stack.ukf
-            record_sample(self.samples, t_s, cmd, xp, p, mu_front_est=ukf.mu_front,
-                          mu_rear_est=ukf.mu_rear, mu_front_ctl=stack.mu_ctl[0],
-                          mu_rear_ctl=stack.mu_ctl[1])
-        if self.s_m() >= self.end_s:
+            self._rows.append((t_s, cmd["gear"], cmd["engine_torque_cmd_nm"],
+                               cmd["engine_speed_radps"], ukf.mu_front, ukf.mu_rear,
+                               stack.mu_ctl[0], stack.mu_ctl[1]))
+            self._row_x.append(xp.copy())
+            self._row_p.append(p.copy())
+            if timing is not None:
+                timing["record"] += time.perf_counter() - t0
+        if xp[3] >= self.end_s:  # PX["s_m"]
             return False
-        self.xp = self._step(xp, p, self.st.plant_dt_s)
-        if not np.all(np.isfinite(self.xp)):
+        t0 = time.perf_counter() if timing is not None else 0.0
+        self.xp = xp = self._step(xp, p, self.st.plant_dt_s)
+        if not math.isfinite(xp.sum()):
             raise RuntimeError(f"plant state became non-finite at t = {t_s:.3f} s")
+        if timing is not None:
+            timing["plant_step"] += time.perf_counter() - t0
         self.tick += 1
         return True
 
@@ -384,13 +517,16 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
                          friction: FrictionProfile | None = None,
                          plant_settings: PlantSettings | None = None,
                          progress: Callable[[dict], None] | None = None,
-                         nmpc=None, plant_vehicle: VehicleParams | None = None) -> SimResult:
+                         nmpc=None, plant_vehicle: VehicleParams | None = None,
+                         timing: dict[str, float] | None = None) -> SimResult:
     """Drive ``settings.laps`` laps (or ``distance_m``) of ``track`` with the NMPC (+ UKF):
     the stepping loop (:func:`lapkit.stepping.run_loop`) with the plant as its source.
 
     ``vehicle`` is the model the NMPC, the low level and the UKF believe (``reference`` was
     computed for it); ``plant_vehicle`` the true car the plant simulates (None: the same).
-    ``friction`` (default: the plant's nominal μ_f, μ_r) is the plant's true friction."""
+    ``friction`` (default: the plant's nominal μ_f, μ_r) is the plant's true friction.
+    ``timing``: wall seconds added per part (``nmpc``, ``ukf``, ``low_level``, ``plant_step``,
+    ``record``, ``source``; bench/simulate.py)."""
     from lapkit.nmpc import Nmpc, NmpcSettings
     from lapkit.ukf import FrictionUKF, UkfSettings
 
@@ -401,7 +537,7 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
     source = PlantSource(vehicle, track, reference, st, ps, friction, plant_vehicle=truth)
     ctl = nmpc or Nmpc(vehicle, track, reference, NmpcSettings(
         mu_limit=st.mu_limit, tau_bb=st.tau_bb, load_transfer=st.load_transfer,
-        static_brake_ratio=st.static_brake_ratio),
+        static_brake_ratio=st.static_brake_ratio, lookahead_s=st.latency_s),
                        config=st.solver)
     ukf_kw = {}
     if st.ukf_process_noise_psd is not None:
@@ -414,7 +550,8 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
     stack = ControlStack(ctl, LowLevel(vehicle, ps, st), source.road,
                          ukf=FrictionUKF(vehicle, UkfSettings(**ukf_kw)),
                          adaptive=st.controller == "adaptive", mu_init=mu0,
-                         ukf_dt_s=rates.every(st.ukf_rate_hz) * st.plant_dt_s)
+                         ukf_dt_s=rates.every(st.ukf_rate_hz) * st.plant_dt_s,
+                         plan_latency_s=st.latency_s)
     dt = st.plant_dt_s
     max_ticks = (int(st.max_time_s / dt) if st.max_time_s is not None
                  else int(10 * (source.end_s - st.s0_m) / 5.0 / dt))
@@ -433,8 +570,12 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
                   "mu_est": (stack.ukf.mu_front, stack.ukf.mu_rear)})
 
     wall0 = time.perf_counter()
+    if timing is not None:
+        source.timing = timing
+        timing.setdefault("plant_step", 0.0)
+        timing.setdefault("record", 0.0)
     run_loop(source, stack, rates, max_ticks=max_ticks,
-             progress=report if progress is not None else None)
+             progress=report if progress is not None else None, timing=timing)
     out = {k: np.asarray(v) for k, v in source.samples.items()}
     out.update(source.plant.output_dict(np.column_stack([out[n] for n in PX]),
                                         np.column_stack([out[n] for n in PP])))
@@ -443,7 +584,8 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
             "vehicles": describe_vehicles(vehicle, truth), "length_m": L,
             "wall_time_s": time.perf_counter() - wall0, "nmpc_failures": ctl.failures,
             "nmpc_calls": ctl.calls, "solve_overruns": stack.overruns,
-            "budget_s": stack.budget_s, "completed": bool(source.s_m() >= source.end_s),
+            "budget_s": stack.budget_s, "plan_latency_s": stack.budget_s,
+            "completed": bool(source.s_m() >= source.end_s),
             "end_s_m": source.end_s, "s0_m": st.s0_m}
     ukf = {k: np.asarray(v) for k, v in stack.ukf_rows.items() if k != "valid"}
     ukf.update({k: np.asarray(v) for k, v in source.ukf_truth.items()})
@@ -456,6 +598,8 @@ def solve_columns(stack: ControlStack) -> dict[str, np.ndarray]:
     rows = stack.solves
     keys = [k for k in rows[0] if not k.endswith(("_plan", "_cmd_s", "_cmd_m"))] if rows else []
     out = {k: np.asarray([r[k] for r in rows]) for k in keys}
+    #: when each solve's plan took effect (NaN: after the run ended, or skipped)
+    out["t_active_s"] = np.asarray(stack.activation_times, dtype=float)
     if rows:
         out["plan_s_m"] = np.vstack([r.s_nodes_m for r in stack.results])
         out["plan_speed_mps"] = np.vstack([r.states[:, IX["speed_mps"]] for r in stack.results])
