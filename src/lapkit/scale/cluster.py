@@ -13,6 +13,7 @@ import contextlib
 import json
 import logging
 import os
+import socket
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -89,6 +90,54 @@ def _quiet_dask() -> None:
         logging.getLogger(name).setLevel(logging.ERROR)
 
 
+def _probe(address: str, settings: ClusterSettings) -> None:
+    """Ask the scheduler who it is, within ``connect_timeout_s``: a refused ``tcp://``
+    connection is an :class:`InputError` at once, a host that does not answer or does not
+    speak Dask one after the timeout (Dask's own client retries a refused connection until its
+    timeout, and waits without limit on a peer that accepts and stays silent)."""
+    import asyncio
+    from concurrent.futures import ThreadPoolExecutor
+    from urllib.parse import urlsplit
+
+    from distributed.comm import connect
+
+    timeout = settings.connect_timeout_s
+
+    def fail(err: BaseException) -> InputError:
+        why = getattr(err, "strerror", None) or str(err) or "no answer"
+        return InputError(f"cannot reach the Dask scheduler within {timeout:g} s "
+                          f"({type(err).__name__}: {why})", source=settings.scheduler)
+
+    if address.startswith("tcp://"):
+        try:
+            parts = urlsplit(address)
+            host, port = parts.hostname, parts.port or 8786
+        except ValueError:
+            raise InputError("not a valid scheduler address",
+                             source=settings.scheduler) from None
+        try:
+            socket.create_connection((host, port), timeout=timeout).close()
+        except OSError as err:
+            raise fail(err) from None
+
+    async def identity() -> dict:
+        comm = await connect(address, timeout=timeout)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            await comm.close()
+
+    with ThreadPoolExecutor(1) as pool:  # its own event loop, whatever the caller runs
+        try:
+            reply = pool.submit(asyncio.run, asyncio.wait_for(identity(), timeout)).result()
+        except Exception as err:  # refused, timed out, closed, or not Dask's protocol
+            raise fail(err) from None
+    if not isinstance(reply, dict) or reply.get("type") != "Scheduler":
+        raise InputError(f"not a Dask scheduler (it says {str(reply)[:80]!r})",
+                         source=settings.scheduler)
+
+
 @contextlib.contextmanager
 def open_client(settings: ClusterSettings) -> Iterator:
     """A :class:`distributed.Client` on the cluster ``settings`` names, closed (and a local
@@ -99,6 +148,7 @@ def open_client(settings: ClusterSettings) -> Iterator:
     _quiet_dask()
     if settings.scheduler is not None:
         address = scheduler_address(settings.scheduler)
+        _probe(address, settings)
         try:
             client = Client(address, timeout=f"{settings.connect_timeout_s}s",
                             set_as_default=False)
@@ -112,8 +162,11 @@ def open_client(settings: ClusterSettings) -> Iterator:
             client.close()
         return
     n = settings.workers or default_workers()
+    # no dashboard, and the scheduler's HTTP server on a free port (its default, 8787, may be
+    # another cluster's on this machine)
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                            dashboard_address=None, memory_limit=settings.memory_limit,
+                           scheduler_kwargs={"dashboard": False, "dashboard_address": ":0"},
                            env=worker_env(), silence_logs=logging.ERROR)
     try:
         client = Client(cluster, set_as_default=False)
