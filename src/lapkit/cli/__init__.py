@@ -19,6 +19,7 @@ from lapkit.cli.replay_cmd import replay
 from lapkit.cli.report_cmd import report
 from lapkit.cli.reproduce_cmd import reproduce
 from lapkit.cli.simulate_cmd import simulate
+from lapkit.cli.sweep_cmd import sweep
 from lapkit.cli.track_cmd import app as track_app
 from lapkit.cli.vehicle_cmd import app as vehicle_app
 from lapkit.errors import LapkitError
@@ -43,6 +44,7 @@ app.command("replay")(replay)
 app.command("report")(report)
 app.command("calibrate")(calibrate)
 app.command("reproduce")(reproduce)
+app.command("sweep")(sweep)
 
 
 def _version(value: bool) -> None:
