@@ -32,7 +32,11 @@ def replay(
     to_s: float = typer.Option(None, "--to-s", help="... to here, m (across the line "
                                "when smaller than --from-s)."),
     workers: int = typer.Option(1, "--workers", min=1, max=64,
-                                help="Worker processes (segments with a warm-up overlap)."),
+                                help="Segments with a warm-up overlap, each a Dask task on "
+                                     "its own worker process (local unless --scheduler)."),
+    scheduler: str = typer.Option(None, "--scheduler", help="Run the segments on an existing "
+                                  "Dask cluster: tcp://HOST:8786 or a scheduler file (the "
+                                  "workers must read the session and reference files)."),
     output: Path = typer.Option(..., "-o", "--output", help="Per-solve table (.parquet); "
                                 ".plans.parquet, .ukf.parquet and .json are written beside."),
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
@@ -75,7 +79,7 @@ def replay(
         try:
             result = replay_session(sess, ref, vehicle_obj, settings, session_path=session,
                                     reference_path=reference, vehicle_spec=vehicle_spec,
-                                    workers=workers, progress=report)
+                                    workers=workers, scheduler=scheduler, progress=report)
         except KeyboardInterrupt:
             console.print("[red]interrupted[/]: nothing written")
             raise typer.Exit(130) from None

@@ -86,37 +86,42 @@ def ukf_frame(stack) -> pd.DataFrame:
     return frame
 
 
-def _segment_worker(job: dict) -> tuple[list[dict], list, pd.DataFrame]:
-    """Worker process: rebuild what a segment needs from files and replay its instants
-    (the UKF from the session's start, so that it is the serial run's)."""
+def _segment_task(*, session: str, reference: str, vehicle: str | None,
+                  settings: ReplaySettings, instants: np.ndarray, warmup: int, with_ukf: bool,
+                  progress: Callable[[dict], None] | None = None
+                  ) -> tuple[list[dict], list, pd.DataFrame]:
+    """One segment on a worker (a :class:`lapkit.scale.Task`): rebuild what it needs from
+    files and replay its instants (the UKF from the session's start, so that it is the serial
+    run's); ``progress`` gets ``{"done": instants solved so far}``."""
     from lapkit.ingest.session import Session
     from lapkit.reference import Reference
     from lapkit.road import RoadSampler
     from lapkit.vehicle import resolve_vehicle
 
-    session = Session.load(job["session"])
-    reference = Reference.load(job["reference"])
-    vehicle = resolve_vehicle(job["vehicle"])
-    signals = signals_from_session(session, source=job["session"])
-    nmpc = build_nmpc(vehicle, session.track, reference, job["settings"])
-    queue, index = job["progress"], job["index"]
-    stack = replay_loop(signals, nmpc, vehicle, RoadSampler(session.track, reference),
-                        job["settings"],
-                        job["instants"], with_ukf=job["with_ukf"],
-                        progress=lambda d: queue.put((index, d["done"])))
-    warm = job["warmup"]
-    return stack.solves[warm:], stack.plan_arrays[warm:], ukf_frame(stack)
+    sess = Session.load(session)
+    ref = Reference.load(reference)
+    car = resolve_vehicle(vehicle)
+    signals = signals_from_session(sess, source=session)
+    nmpc = build_nmpc(car, sess.track, ref, settings)
+    stack = replay_loop(signals, nmpc, car, RoadSampler(sess.track, ref), settings, instants,
+                        with_ukf=with_ukf,
+                        progress=None if progress is None else
+                        (lambda d: progress({"done": d["done"]})))
+    return stack.solves[warmup:], stack.plan_arrays[warmup:], ukf_frame(stack)
 
 
 def replay_session(session, reference, vehicle, settings: ReplaySettings, *,
                    session_path: str | Path | None = None,
                    reference_path: str | Path | None = None,
                    vehicle_spec: str | None = None, workers: int = 1,
+                   scheduler: str | None = None,
                    nmpc=None, progress: Callable[[dict], None] | None = None) -> ReplayResult:
     """Replay ``session`` (a :class:`lapkit.ingest.Session`) against ``reference``.
 
-    ``workers > 1`` splits the instants into segments replayed by worker processes (each
-    with ``settings.warmup_s`` of warm-up solves that are discarded); they reload the session,
+    ``workers > 1`` splits the instants into that many segments replayed as tasks of
+    :mod:`lapkit.scale` (each with ``settings.warmup_s`` of warm-up solves that are
+    discarded) on a local cluster of ``workers`` processes, or on the Dask cluster
+    ``scheduler`` names (then even one segment runs there); the workers reload the session,
     reference and vehicle from ``session_path``, ``reference_path`` and ``vehicle_spec``.
     """
     from lapkit.road import RoadSampler
@@ -137,14 +142,14 @@ def replay_session(session, reference, vehicle, settings: ReplaySettings, *,
                     "columns are empty")
         settings = replace(settings, ukf=False)
     wall0 = time.perf_counter()
-    if workers <= 1:
+    if workers <= 1 and scheduler is None:
         ctl = nmpc or build_nmpc(vehicle, session.track, reference, settings)
         stack = replay_loop(signals, ctl, vehicle, RoadSampler(session.track, reference),
                             settings, instants, with_ukf=signals.has_can, progress=progress)
         rows, arrays, ukf = stack.solves, stack.plan_arrays, ukf_frame(stack)
     else:
         rows, arrays, ukf = _parallel(signals, instants, settings, workers, session_path,
-                                      reference_path, vehicle_spec, progress)
+                                      reference_path, vehicle_spec, progress, scheduler)
     wall = time.perf_counter() - wall0
     solves = pd.DataFrame(rows)
     solves.insert(0, "solve", np.arange(len(solves)))
@@ -208,59 +213,49 @@ def command_agreement(solves: pd.DataFrame) -> dict:
     return out
 
 
-#: worker processes use one thread each for BLAS/OpenMP (no oversubscription of the cores)
-SINGLE_THREAD_ENV = {k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
-                                      "MKL_NUM_THREADS")}
-
-
 def _parallel(signals, instants, settings, workers, session_path, reference_path,
-              vehicle_spec, progress):
-    import multiprocessing
-    import os
-    import queue
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+              vehicle_spec, progress, scheduler=None):
+    """The segments as tasks on Dask (lapkit.scale): a local cluster of ``workers``
+    processes, or the cluster ``scheduler`` names."""
+    from lapkit.errors import LapkitError
+    from lapkit.scale import ClusterSettings, Task, run_tasks
 
     if session_path is None or reference_path is None:
         raise InputError("parallel replay needs the session and reference files",
                          source="--workers")
-    segments = split_segments(instants, signals.t_s, workers, settings.warmup_s)
-    ctx = multiprocessing.get_context("spawn")
-    manager = ctx.Manager()
-    ticks = manager.Queue()
-    jobs = [{"session": str(session_path), "reference": str(reference_path),
-             "vehicle": vehicle_spec, "settings": settings, "instants": seg, "warmup": warm,
-             "with_ukf": signals.has_can, "index": k, "progress": ticks}
-            for k, (seg, warm) in enumerate(segments)]
-    done = [0] * len(jobs)
+    segments = split_segments(instants, signals.t_s, max(workers, 1), settings.warmup_s)
+    tasks = [Task(f"segment-{k}", _segment_task,
+                  {"session": str(Path(session_path).resolve()),
+                   "reference": str(Path(reference_path).resolve()), "vehicle": vehicle_spec,
+                   "settings": settings, "instants": seg, "warmup": warm,
+                   "with_ukf": signals.has_can},
+                  reports_progress=progress is not None)
+             for k, (seg, warm) in enumerate(segments)]
+    done = [0] * len(tasks)
     t0 = time.perf_counter()
-    saved = {k: os.environ.get(k) for k in SINGLE_THREAD_ENV}
-    os.environ.update(SINGLE_THREAD_ENV)
-    try:
-        with ProcessPoolExecutor(max_workers=len(jobs), mp_context=ctx) as pool:
-            futures = {pool.submit(_segment_worker, job): job["index"] for job in jobs}
-            pending = set(futures)
-            while pending:
-                _, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-                while True:
-                    try:
-                        k, n = ticks.get_nowait()
-                    except queue.Empty:
-                        break
-                    done[k] = n
-                if progress is not None:
-                    total_done = sum(max(d - seg[1], 0) for d, seg in zip(done, segments,
-                                                                           strict=True))
-                    progress({"done": total_done, "total": len(instants), "t_s": 0.0,
-                              "log_s": total_done / settings.rate_hz,
-                              "wall_s": time.perf_counter() - t0})
-            results = [f.result() for f in sorted(futures, key=futures.get)]
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-        manager.shutdown()
+
+    def tell() -> None:
+        total_done = sum(max(d - seg[1], 0) for d, seg in zip(done, segments, strict=True))
+        progress({"done": total_done, "total": len(instants), "t_s": 0.0,
+                  "log_s": total_done / settings.rate_hz, "wall_s": time.perf_counter() - t0})
+
+    def on_event(ev: dict) -> None:
+        done[int(ev["key"].rsplit("-", 1)[1])] = int(ev["done"])
+        tell()
+
+    def on_task(p) -> None:
+        if p.outcome is not None and p.outcome.ok:
+            k = int(p.outcome.key.rsplit("-", 1)[1])
+            done[k] = segments[k][0].size
+            tell()
+
+    cluster = ClusterSettings(workers=None if scheduler else len(tasks), scheduler=scheduler)
+    run = run_tasks(tasks, cluster=cluster, progress=on_task if progress else None,
+                    on_event=on_event if progress else None)
+    if run.failed:
+        bad = run.failed[0]
+        raise LapkitError(f"replay {bad.key} failed: {bad.error}")
+    results = run.values()
     rows, arrays = [], []
     for seg_rows, seg_arrays, _ in results:
         rows.extend(seg_rows)
