@@ -12,8 +12,8 @@ from lapkit.cli.output import console, key_value_table
 
 
 def sweep(
-    grid: Path = typer.Argument(..., help="Sweep file (TOML): top-level settings, [grid] of "
-                                "lists and/or [[points]] (docs/scale.md)."),
+    grid: Path = typer.Argument(..., help="Sweep file (TOML): top-level settings, a \\[grid] "
+                                "table of lists and/or \\[\\[points]] (docs/scale.md)."),
     output: Path = typer.Option(..., "-o", "--output", help="One row per point (.parquet); "
                                 "finished points are kept in OUTPUT.parts/ until the end."),
     workers: int = typer.Option(None, "--workers", min=1, max=1024,
