@@ -5,13 +5,15 @@ goes, per NMPC configuration, in the same run.
     bench/simulate.py                 # one Thunderhill West lap with rti-hpipm, and 300 m with
                                       # rti-hpipm and ipopt-warm (the ratio)
     bench/simulate.py --quick         # the 300 m rows only
-    bench/simulate.py --rows rti-hpipm:lap,ipopt-warm:150
+    bench/simulate.py --rows rti-hpipm:lap,rti-hpipm:lap:inline,ipopt-warm:150
     bench/simulate.py --json          # one JSON object
 
 Each row is what `lapkit simulate` does (LC 500, adaptive with the UKF, μ_lim 0.95, nominal
 friction, seed 0, from s = 0 with the flying start): the closed loop
 (``simulate_closed_loop``), the log (``to_rundata``) and the MCAP written (``write_log``) with
-the summary JSON, each timed. The controller is built once per row before the clock starts
+the summary JSON, each timed. ``inline``: the NMPC called in the loop's own process
+(``SimSettings(nmpc_process=False)``) instead of the default second process that overlaps it
+with the plant (lapkit.sim.worker). The controller is built once per row before the clock starts
 (``build`` column: loading the compiled libraries; a first run compiles them, never timed); the
 reference is the cached lap at μ_lim 0.95. The loop's parts are timed inside it
 (``lapkit.stepping.run_loop(timing=...)``): the NMPC plan (lookahead + solve + preparation),
@@ -34,8 +36,8 @@ from pathlib import Path
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):  # as lapkit's command line
     os.environ.setdefault(_var, "1")
 
-DEFAULT_ROWS = "rti-hpipm:lap,rti-hpipm:300,ipopt-warm:300"
-QUICK_ROWS = "rti-hpipm:300,ipopt-warm:300"
+DEFAULT_ROWS = "rti-hpipm:lap,rti-hpipm:lap:inline,rti-hpipm:300,ipopt-warm:300"
+QUICK_ROWS = "rti-hpipm:300,rti-hpipm:300:inline,ipopt-warm:300"
 TARGET_REAL_TIME_FACTOR = 2.0  # issue 17: ≥ 2× real time, one lap, the default controller
 PARTS = ("plant_s", "record_s", "ukf_s", "nmpc_s", "low_level_s", "loop_other_s",
          "to_rundata_s", "write_s")
@@ -51,7 +53,8 @@ def setup():
     return track, vehicle, reference
 
 
-def run_row(config: str, distance: str, track, vehicle, reference, folder: Path) -> dict:
+def run_row(config: str, distance: str, track, vehicle, reference, folder: Path,
+            inline: bool = False) -> dict:
     from lapkit.logs import write_log
     from lapkit.nmpc import Nmpc, NmpcSettings
     from lapkit.sim.loop import SimSettings, simulate_closed_loop
@@ -59,7 +62,8 @@ def run_row(config: str, distance: str, track, vehicle, reference, folder: Path)
 
     lap = distance == "lap"
     settings = SimSettings(laps=1.0, distance_m=None if lap else float(distance),
-                           controller="adaptive", mu_limit=0.95, solver=config, seed=0)
+                           controller="adaptive", mu_limit=0.95, solver=config, seed=0,
+                           nmpc_process=not inline)
     t0 = time.perf_counter()
     nmpc = Nmpc(vehicle, track, reference,
                 NmpcSettings(mu_limit=settings.mu_limit, lookahead_s=settings.latency_s),
@@ -72,7 +76,7 @@ def run_row(config: str, distance: str, track, vehicle, reference, folder: Path)
     t1 = time.perf_counter()
     run = to_rundata(result, track, vehicle, seed=settings.seed)
     t2 = time.perf_counter()
-    out = folder / f"{config}-{distance}.mcap"
+    out = folder / f"{config}-{distance}{'-inline' if inline else ''}.mcap"
     write_log(out, run, force=True)
     summary = summarise(result, track, vehicle)
     out.with_name(out.name + ".summary.json").write_text(json.dumps(summary, default=str))
@@ -86,7 +90,9 @@ def run_row(config: str, distance: str, track, vehicle, reference, folder: Path)
                                                            "nmpc", "low_level"))
     wall = t3 - t0
     plan = result.solves["plan_wall_s"]
-    return {"config": config, "distance": "one lap" if lap else f"{float(distance):.0f} m",
+    return {"config": config + (" inline" if inline else ""),
+            "nmpc_process": bool(result.meta["nmpc_process"]),
+            "distance": "one lap" if lap else f"{float(distance):.0f} m",
             "distance_m": summary["distance_m"], "sim_s": sim_s, "build_s": build,
             "loop_s": loop, "wall_s": wall, "real_time_factor": sim_s / wall,
             "real_time_factor_with_build": sim_s / (wall + build), **parts,
@@ -121,8 +127,9 @@ def main(argv=None) -> int:
     track, vehicle, reference = setup()
     results = []
     with tempfile.TemporaryDirectory() as tmp:
-        for config, distance in rows:
-            results.append(run_row(config, distance, track, vehicle, reference, Path(tmp)))
+        for config, distance, *mode in rows:
+            results.append(run_row(config, distance, track, vehicle, reference, Path(tmp),
+                                   inline=mode == ["inline"]))
             r = results[-1]
             print(f"  done {config} {r['distance']}: {r['wall_s']:.1f} s wall, "
                   f"{r['real_time_factor']:.2f}x real time", file=sys.stderr)
@@ -138,7 +145,7 @@ def main(argv=None) -> int:
         print(json.dumps({"bench": "simulate", "track": "thunderhill_west", "rows": results,
                           "target_real_time_factor": TARGET_REAL_TIME_FACTOR}, indent=1))
         return 0
-    head = (f"{'config':<12}{'distance':>9}{'sim s':>7}{'wall s':>8}{'x real':>7}{'ratio':>7}"
+    head = (f"{'config':<18}{'distance':>9}{'sim s':>7}{'wall s':>8}{'x real':>7}{'ratio':>7}"
             f"{'build':>6} | {'plant':>6}{'record':>7}{'ukf':>6}{'nmpc':>7}{'low':>6}"
             f"{'loop':>6}{'rundata':>8}{'write':>6} | {'plan med':>9}{'p95':>6}{'fail':>5}"
             f"{'target':>8}")
@@ -146,7 +153,7 @@ def main(argv=None) -> int:
     print("-" * len(head))
     for r in results:
         target = "" if r["meets_target"] is None else ("met" if r["meets_target"] else "MISSED")
-        print(f"{r['config']:<12}{r['distance']:>9}{r['sim_s']:>7.1f}{r['wall_s']:>8.1f}"
+        print(f"{r['config']:<18}{r['distance']:>9}{r['sim_s']:>7.1f}{r['wall_s']:>8.1f}"
               f"{r['real_time_factor']:>7.2f}{r['rtf_ratio_to_first_same_distance']:>7.3f}"
               f"{r['build_s']:>6.1f} | {r['plant_s']:>6.1f}{r['record_s']:>7.2f}"
               f"{r['ukf_s']:>6.1f}{r['nmpc_s']:>7.1f}{r['low_level_s']:>6.1f}"

@@ -117,17 +117,39 @@ class ControlStack:
         self.results: list = []
         self._ukf_prev: np.ndarray | None = None
         self._ukf_started = False
+        #: calls handed to an NMPC that runs elsewhere, not yet collected: (t, s, μ_f, μ_r)
+        self._in_flight: list[tuple[float, float, float, float]] = []
 
     # -- the NMPC -----------------------------------------------------------------------------
     def plan(self, t_s: float, x_measured: np.ndarray, s_m: float) -> None:
         """One NMPC call, timed (wall and CPU of the whole call); the plan takes effect after
-        the lookahead."""
+        the latency. With an NMPC that runs elsewhere (``submit``/``result``,
+        :class:`lapkit.sim.worker.NmpcProcess`) the call is handed over and its row made
+        when the plan is collected: at its activation, or at :meth:`finish`."""
         mu_f, mu_r = self.mu_ctl
+        if hasattr(self.nmpc, "submit"):
+            self.nmpc.submit(x_measured, s_m, mu_f, mu_r)
+            self._in_flight.append((t_s, s_m, mu_f, mu_r))
+            return
         w0, c0 = time.perf_counter(), time.process_time()
         # Nmpc.plan, in its two steps so that the lookahead state is kept
         x0, s0 = self.nmpc.lookahead(x_measured, s_m, mu_f, mu_r)
         res = self.nmpc.solve_from(x0, s0, mu_f, mu_r)
         wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        self._record(t_s, s_m, mu_f, mu_r, x0, s0, res, wall, cpu)
+
+    def _collect(self) -> None:
+        """The oldest call handed over: its outcome recorded (waits for it)."""
+        t_s, s_m, mu_f, mu_r = self._in_flight.pop(0)
+        x0, s0, res, wall, cpu = self.nmpc.result()
+        self._record(t_s, s_m, mu_f, mu_r, x0, s0, res, wall, cpu)
+
+    def finish(self) -> None:
+        """Every call handed over recorded (the end of a run)."""
+        while self._in_flight:
+            self._collect()
+
+    def _record(self, t_s, s_m, mu_f, mu_r, x0, s0, res, wall, cpu) -> None:
         self.lookahead_states.append((x0, s0))
         self.results.append(res)
         if res.solve_time_s > self.budget_s:
@@ -151,6 +173,7 @@ class ControlStack:
 
     def skip(self, t_s: float, s_m: float, reason: str) -> None:
         """An NMPC instant without a solve (no valid state to start from)."""
+        self.finish()  # the rows stay in the order of the instants
         nan = math.nan
         self.solves.append({
             "t_s": t_s, "s_m": s_m, "status": f"skipped_{reason}", "status_code": 10,
@@ -162,7 +185,9 @@ class ControlStack:
         self.activation_times.append(math.nan)
 
     def activate(self, t_s: float) -> None:
-        """Plans whose lookahead has elapsed take effect."""
+        """Plans whose latency has elapsed take effect."""
+        while self._in_flight and self._in_flight[0][0] + self.budget_s <= t_s + 1e-9:
+            self._collect()
         while self.pending and self.pending[0][0] <= t_s + 1e-9:
             _, index, res = self.pending.pop(0)
             self.plans.push(res.s_nodes_m, res.states, res.inputs)
@@ -263,7 +288,12 @@ def run_loop(source: Source, stack: ControlStack, rates: LoopRates, *, max_ticks
                 stack.plan(t, x, source.s_m(t))
             if timed:
                 timing["nmpc"] += clock() - t0
-        stack.activate(t)
+        if timed:  # activation may wait for a plan computed elsewhere: the NMPC's time
+            t0 = clock()
+            stack.activate(t)
+            timing["nmpc"] += clock() - t0
+        else:
+            stack.activate(t)
         if has_ukf and tick % n_ukf == 0:
             t0 = clock() if timed else 0.0
             stack.ukf_step(t, source.ukf_signals(t, stack.dfz_n), start)
@@ -284,4 +314,5 @@ def run_loop(source: Source, stack: ControlStack, rates: LoopRates, *, max_ticks
         if not going:
             break
         tick += 1
+    stack.finish()
     return tick

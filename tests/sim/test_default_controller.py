@@ -138,3 +138,96 @@ def test_a_plan_takes_effect_a_fixed_latency_after_its_measurement(thw_reference
 def test_a_latency_must_be_whole_plant_steps(latency):
     with pytest.raises(ParameterError, match="plan_latency_s"):
         SimSettings(plan_latency_s=latency)
+
+
+@pytest.mark.parametrize("args, reference_mu, nmpc_mu", [
+    (("--mu-limit", "0.9"), 0.9, 0.9),
+    (("--mu-limit", "0.9", "--reference-mu-limit", "0.95"), 0.95, 0.9),
+])
+def test_a_mu_limit_sweep_may_hold_the_reference(tmp_path, monkeypatch, args, reference_mu,
+                                                 nmpc_mu):
+    """The reference lap is solved at ``--mu-limit`` unless ``--reference-mu-limit`` names
+    another (a new reference is the ≈ 110 s a new μ_lim costs; the NMPC's libraries take μ_lim
+    as a parameter, tests/nmpc/test_settings_parameters.py)."""
+    import lapkit.reference
+    import lapkit.sim.loop
+
+    seen = {}
+
+    def fake_reference(track, vehicle, settings):
+        seen["reference"] = settings
+        return None, True
+
+    def fake_loop(vehicle, track, reference, settings, **kwargs):
+        seen["settings"] = settings
+        raise InputError("stopped before simulating")
+
+    monkeypatch.setattr(lapkit.reference, "compute_reference", fake_reference)
+    monkeypatch.setattr(lapkit.sim.loop, "simulate_closed_loop", fake_loop)
+    code, err = run_main("simulate", "--distance", "10", *args, "-o", tmp_path / "x.mcap")
+    assert code == 2 and "stopped before simulating" in err
+    assert seen["reference"].mu_limit == reference_mu
+    assert seen["settings"].mu_limit == nmpc_mu
+
+
+def _same_run(a, b) -> None:
+    """Every recorded sample, solve column (but the wall and CPU times) and UKF row equal."""
+    assert a.samples.keys() == b.samples.keys()
+    for key in a.samples:
+        np.testing.assert_array_equal(a.samples[key], b.samples[key], err_msg=key)
+    timed = {"solve_time_s", "plan_wall_s", "plan_cpu_s", "preparation_s"}
+    assert a.solves.keys() == b.solves.keys()
+    for key in a.solves.keys() - timed:
+        np.testing.assert_array_equal(a.solves[key], b.solves[key], err_msg=key)
+    for key in a.ukf:
+        np.testing.assert_array_equal(a.ukf[key], b.ukf[key], err_msg=key)
+
+
+def test_the_nmpc_process_changes_nothing_but_the_wall_time(thw_reference):
+    """The NMPC in its own process (the default) against in line, labelled plans over 30 m:
+    the same run, sample for sample, the plans in force at the same instants."""
+    from lapkit.sim import worker
+
+    if not worker.available():
+        pytest.skip("no fork on this platform")
+    track, vehicle, _, reference = thw_reference
+    runs = []
+    for process in (True, False):
+        settings = SimSettings(distance_m=30.0, seed=1, nmpc_process=process)
+        ctl = _LabelledPlans(track, reference, lookahead_s=settings.latency_s)
+        runs.append(simulate_closed_loop(vehicle, track, reference, settings, nmpc=ctl))
+        assert runs[-1].meta["nmpc_process"] is process
+        assert runs[-1].meta["nmpc_calls"] == runs[-1].solves["t_s"].size  # counted back
+    _same_run(*runs)
+
+
+@pytest.mark.slow  # two 40 m closed loops with IPOPT (≈ 15 s)
+def test_the_nmpc_process_gives_the_inline_run_with_a_real_controller(thw_reference):
+    """The forked controller keeps its warm starts across calls: with ipopt-warm over 40 m the
+    run is the in-line one bit for bit."""
+    track, vehicle, _, reference = thw_reference
+    a, b = (simulate_closed_loop(vehicle, track, reference,
+                                 SimSettings(distance_m=40.0, seed=2, solver="ipopt-warm",
+                                             nmpc_process=process))
+            for process in (True, False))
+    assert a.meta["nmpc_process"] and not b.meta["nmpc_process"]
+    _same_run(a, b)
+
+
+def test_an_error_in_the_nmpc_process_is_raised_in_the_loop(thw_reference):
+    from lapkit.sim.worker import NmpcProcessError, available
+
+    if not available():
+        pytest.skip("no fork on this platform")
+    track, vehicle, _, reference = thw_reference
+
+    class Broken(_LabelledPlans):
+        def solve_from(self, *args):
+            if self.calls == 3:
+                raise ValueError("singular")
+            return super().solve_from(*args)
+
+    settings = SimSettings(distance_m=30.0, seed=1)
+    with pytest.raises(NmpcProcessError, match="in the NMPC's process: ValueError: singular"):
+        simulate_closed_loop(vehicle, track, reference, settings,
+                             nmpc=Broken(track, reference, lookahead_s=0.05))

@@ -43,6 +43,11 @@ def simulate(
                                    help="True friction: nominal, drop or a TOML table."),
     mu_limit: float = typer.Option(0.95, "--mu-limit", min=0.1, max=1.0,
                                    help="Fraction of the estimated friction the NMPC uses."),
+    reference_mu_limit: float = typer.Option(None, "--reference-mu-limit", min=0.1, max=1.0,
+                                             help="μ_lim of the reference lap (default: "
+                                                  "--mu-limit). A new value solves a "
+                                                  "reference (≈ 110 s, then cached); a "
+                                                  "sweep over --mu-limit may hold it."),
     solver: str = typer.Option("rti-hpipm", "--solver",
                                help="NMPC solver configuration (lapkit.nmpc.PRESETS; default "
                                     "the real-time iteration; ipopt-warm: the converged "
@@ -116,8 +121,9 @@ def simulate(
             from lapkit.sim.loop import SimSettings, simulate_closed_loop
 
             task = bar.add_task("reference", total=1.0, info="solving / loading the reference")
+            ref_mu = mu_limit if reference_mu_limit is None else reference_mu_limit
             reference, _ = compute_reference(track_obj, vehicle_obj,
-                                             ReferenceSettings(mu_limit=mu_limit))
+                                             ReferenceSettings(mu_limit=ref_mu))
             bar.update(task, description="simulate", info="building the NMPC")
             settings = SimSettings(laps=laps, distance_m=distance, controller=controller,
                                    mu_init=mu_init, mu_init_front=mu_init_front,
@@ -145,6 +151,8 @@ def simulate(
     summary = summarise(result, track_obj, vehicle_obj) if manoeuvre is None else {
         "duration_s": float(result.samples["t_s"][-1]), "manoeuvre": manoeuvre}
     vehicles = result.meta["vehicles"]
+    if manoeuvre is None:
+        summary["reference_mu_limit"] = ref_mu
     summary.update(meta={k: v for k, v in result.meta.items() if k != "plant"},
                    friction_profile=profile.describe(), written=[str(p) for p in written],
                    vehicle={**vehicles["model"], "source": vehicle},

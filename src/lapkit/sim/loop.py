@@ -38,6 +38,8 @@ from lapkit.nmpc.buffered import BufferedFunction
 from lapkit.road import RoadSampler
 from lapkit.sim.friction import FrictionProfile, constant
 from lapkit.sim.plant import NPP, PP, PX, CompiledStep, Plant, PlantSettings, describe_vehicles
+from lapkit.sim.worker import NmpcProcess
+from lapkit.sim.worker import available as worker_available
 from lapkit.stepping import ControlStack, LoopRates, run_loop
 from lapkit.ukf.settings import UKF_INPUT_NAMES
 from lapkit.vehicle.params import VehicleParams
@@ -96,6 +98,10 @@ class SimSettings:
     #: a plan takes effect this long after its measurement (fixed, deterministic; the NMPC's
     #: lookahead is set to it). None: one control period, ``1 / nmpc_rate_hz`` (50 ms)
     plan_latency_s: float | None = None
+    #: run the NMPC in a forked second process while the plant steps to the plan's activation
+    #: (lapkit.sim.worker; the same run bit for bit, faster on ≥ 2 cores). Ignored where the
+    #: platform cannot fork.
+    nmpc_process: bool = True
     ukf_rate_hz: float = 62.5
     lowlevel_rate_hz: float = 100.0
     log_rate_hz: float = 100.0
@@ -547,7 +553,8 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
     mu0 = initial_friction(vehicle, st)
     rates = LoopRates(dt_s=st.plant_dt_s, nmpc_hz=st.nmpc_rate_hz, ukf_hz=st.ukf_rate_hz,
                       lowlevel_hz=st.lowlevel_rate_hz)
-    stack = ControlStack(ctl, LowLevel(vehicle, ps, st), source.road,
+    worker = NmpcProcess(ctl) if st.nmpc_process and worker_available() else None
+    stack = ControlStack(worker or ctl, LowLevel(vehicle, ps, st), source.road,
                          ukf=FrictionUKF(vehicle, UkfSettings(**ukf_kw)),
                          adaptive=st.controller == "adaptive", mu_init=mu0,
                          ukf_dt_s=rates.every(st.ukf_rate_hz) * st.plant_dt_s,
@@ -574,8 +581,12 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
         source.timing = timing
         timing.setdefault("plant_step", 0.0)
         timing.setdefault("record", 0.0)
-    run_loop(source, stack, rates, max_ticks=max_ticks,
-             progress=report if progress is not None else None, timing=timing)
+    try:
+        run_loop(source, stack, rates, max_ticks=max_ticks,
+                 progress=report if progress is not None else None, timing=timing)
+    finally:
+        if worker is not None:
+            worker.close()
     out = {k: np.asarray(v) for k, v in source.samples.items()}
     out.update(source.plant.output_dict(np.column_stack([out[n] for n in PX]),
                                         np.column_stack([out[n] for n in PP])))
@@ -585,6 +596,7 @@ def simulate_closed_loop(vehicle, track, reference, settings: SimSettings | None
             "wall_time_s": time.perf_counter() - wall0, "nmpc_failures": ctl.failures,
             "nmpc_calls": ctl.calls, "solve_overruns": stack.overruns,
             "budget_s": stack.budget_s, "plan_latency_s": stack.budget_s,
+            "nmpc_process": worker is not None,
             "completed": bool(source.s_m() >= source.end_s),
             "end_s_m": source.end_s, "s0_m": st.s0_m}
     ukf = {k: np.asarray(v) for k, v in stack.ukf_rows.items() if k != "valid"}
