@@ -32,3 +32,21 @@ def steps(*, n: int, progress=None) -> dict:
         time.sleep(0.26)  # just over the throttle's 0.25 s: every call is sent
         progress({"done": k + 1})
     return {"n": n, "pid": os.getpid()}
+
+
+def _child(conn) -> None:
+    conn.send(os.getpid())
+    conn.close()
+
+
+def with_child() -> dict:
+    """Forks a child process (as the simulator's NMPC process does) and returns its pid."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    parent, child = ctx.Pipe()
+    proc = ctx.Process(target=_child, args=(child,))
+    proc.start()
+    pid = parent.recv()
+    proc.join()
+    return {"child_pid": pid, "exitcode": proc.exitcode, "pid": os.getpid()}

@@ -50,6 +50,12 @@ def test_an_existing_cluster_by_address_and_by_scheduler_file(client, tmp_path):
         assert run.workers == 2 and run.outcomes["a"].value == {"x": 3.0, "x2": 9.0}
 
 
+def test_a_task_may_start_a_process_of_its_own(client):
+    out = run_tasks([Task("fork", _tasks.with_child)], client=client).outcomes["fork"]
+    assert out.ok, out.error  # Dask's default daemonic workers refuse children
+    assert out.value["exitcode"] == 0 and out.value["child_pid"] != out.value["pid"]
+
+
 def test_a_failure_is_recorded_the_rest_go_on_and_a_rerun_retries_it(client, tmp_path):
     store = ResultStore(tmp_path / "out.parquet.parts")
     tasks = [Task(f"x{x}", _tasks.fail_on, {"x": x, "bad": 2.0}) for x in (1.0, 2.0, 3.0)]

@@ -161,18 +161,20 @@ def open_client(settings: ClusterSettings) -> Iterator:
         finally:
             client.close()
         return
+    import dask
+
     n = settings.workers or default_workers()
-    # no dashboard, and the scheduler's HTTP server on a free port (its default, 8787, may be
-    # another cluster's on this machine)
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=None, memory_limit=settings.memory_limit,
-                           scheduler_kwargs={"dashboard": False, "dashboard_address": ":0"},
-                           env=worker_env(), silence_logs=logging.ERROR)
-    try:
-        client = Client(cluster, set_as_default=False)
-        try:
-            yield client
-        finally:
-            client.close()
-    finally:
-        cluster.close()
+    # worker processes that may start processes of their own (the simulator's forked NMPC,
+    # lapkit.sim.worker): Dask's workers are daemonic by default, and a daemonic process may
+    # not have children. Read whenever a nanny (re)starts its worker, so held for the cluster's
+    # lifetime.
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(dask.config.set({"distributed.worker.daemon": False}))
+        # no dashboard, and the scheduler's HTTP server on a free port (its default, 8787,
+        # may be another cluster's on this machine)
+        cluster = stack.enter_context(LocalCluster(
+            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+            memory_limit=settings.memory_limit, env=worker_env(), silence_logs=logging.ERROR,
+            scheduler_kwargs={"dashboard": False, "dashboard_address": ":0"}))
+        client = stack.enter_context(Client(cluster, set_as_default=False))
+        yield client

@@ -62,6 +62,10 @@ EXTRA_KEYS: dict[str, tuple[type, str]] = {
     "track": (str, "thunderhill_west"), "vehicle": (str, "lc500"), "plant": (str, ""),
     "mu_profile": (str, "nominal"), "label": (str, ""),
 }
+#: a sweep point calls its NMPC in line unless the point says ``nmpc_process = true``: the
+#: sweep's parallelism is across points, one worker process per core (a forked NMPC per point
+#: would run two processes per core; the runs are the same either way, lapkit.sim.worker)
+SWEEP_NMPC_PROCESS = False
 #: SimSettings fields a sweep does not vary (nested settings)
 EXCLUDED_FIELDS = ("noise",)
 #: closed ranges of numeric settings (the ranges of ``lapkit simulate``'s options)
@@ -111,6 +115,8 @@ class SweepPoint:
 
         kw = {k: (tuple(v) if isinstance(v, list) else v) for k, v in self.values.items()
               if k not in EXTRA_KEYS}
+        if "nmpc_process" in sim_fields():
+            kw.setdefault("nmpc_process", SWEEP_NMPC_PROCESS)
         return SimSettings(**kw)
 
 
