@@ -5,17 +5,18 @@ goes, per NMPC configuration, in the same run.
     bench/simulate.py                 # one Thunderhill West lap with rti-hpipm, and 300 m with
                                       # rti-hpipm and ipopt-warm (the ratio)
     bench/simulate.py --quick         # the 300 m rows only
-    bench/simulate.py --rows rti-hpipm:lap,rti-hpipm:lap:inline,ipopt-warm:150
+    bench/simulate.py --rows rti-hpipm:lap,rti-hpipm:lap:process,ipopt-warm:150
+    bench/simulate.py --repeat 3      # every row three times, interleaved: medians
     bench/simulate.py --json          # one JSON object
 
 Each row is what `lapkit simulate` does (LC 500, adaptive with the UKF, μ_lim 0.95, nominal
 friction, seed 0, from s = 0 with the flying start): the closed loop
 (``simulate_closed_loop``), the log (``to_rundata``) and the MCAP written (``write_log``) with
-the summary JSON, each timed. ``inline``: the NMPC called in the loop's own process
-(``SimSettings(nmpc_process=False)``) instead of the default second process that overlaps it
-with the plant (lapkit.sim.worker). The controller is built once per row before the clock starts
-(``build`` column: loading the compiled libraries; a first run compiles them, never timed); the
-reference is the cached lap at μ_lim 0.95. The loop's parts are timed inside it
+the summary JSON, each timed. ``process``: the NMPC in a second process that overlaps it
+with the plant (``SimSettings(nmpc_process=True)``, lapkit.sim.worker) instead of in line.
+The controller is built once per row before the clock starts (``build`` column: loading the
+compiled libraries; a first run compiles them, never timed); the reference is the cached lap
+at μ_lim 0.95. The loop's parts are timed inside it
 (``lapkit.stepping.run_loop(timing=...)``): the NMPC plan (lookahead + solve + preparation),
 the UKF (its signals and step), the low level, the plant steps and the 100 Hz recording; the
 rest is the loop itself. Target (issue 17): one lap with the default controller at ≥ 2× real
@@ -36,8 +37,8 @@ from pathlib import Path
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):  # as lapkit's command line
     os.environ.setdefault(_var, "1")
 
-DEFAULT_ROWS = "rti-hpipm:lap,rti-hpipm:lap:inline,rti-hpipm:300,ipopt-warm:300"
-QUICK_ROWS = "rti-hpipm:300,rti-hpipm:300:inline,ipopt-warm:300"
+DEFAULT_ROWS = "rti-hpipm:lap,rti-hpipm:300,rti-hpipm:300:process,ipopt-warm:300"
+QUICK_ROWS = "rti-hpipm:300,rti-hpipm:300:process,ipopt-warm:300"
 TARGET_REAL_TIME_FACTOR = 2.0  # issue 17: ≥ 2× real time, one lap, the default controller
 PARTS = ("plant_s", "record_s", "ukf_s", "nmpc_s", "low_level_s", "loop_other_s",
          "to_rundata_s", "write_s")
@@ -54,7 +55,7 @@ def setup():
 
 
 def run_row(config: str, distance: str, track, vehicle, reference, folder: Path,
-            inline: bool = False) -> dict:
+            process: bool = False) -> dict:
     from lapkit.logs import write_log
     from lapkit.nmpc import Nmpc, NmpcSettings
     from lapkit.sim.loop import SimSettings, simulate_closed_loop
@@ -63,7 +64,7 @@ def run_row(config: str, distance: str, track, vehicle, reference, folder: Path,
     lap = distance == "lap"
     settings = SimSettings(laps=1.0, distance_m=None if lap else float(distance),
                            controller="adaptive", mu_limit=0.95, solver=config, seed=0,
-                           nmpc_process=not inline)
+                           nmpc_process=process)
     t0 = time.perf_counter()
     nmpc = Nmpc(vehicle, track, reference,
                 NmpcSettings(mu_limit=settings.mu_limit, lookahead_s=settings.latency_s),
@@ -76,7 +77,7 @@ def run_row(config: str, distance: str, track, vehicle, reference, folder: Path,
     t1 = time.perf_counter()
     run = to_rundata(result, track, vehicle, seed=settings.seed)
     t2 = time.perf_counter()
-    out = folder / f"{config}-{distance}{'-inline' if inline else ''}.mcap"
+    out = folder / f"{config}-{distance}{'-process' if process else ''}.mcap"
     write_log(out, run, force=True)
     summary = summarise(result, track, vehicle)
     out.with_name(out.name + ".summary.json").write_text(json.dumps(summary, default=str))
@@ -90,7 +91,7 @@ def run_row(config: str, distance: str, track, vehicle, reference, folder: Path,
                                                            "nmpc", "low_level"))
     wall = t3 - t0
     plan = result.solves["plan_wall_s"]
-    return {"config": config + (" inline" if inline else ""),
+    return {"config": config + (" process" if process else ""),
             "nmpc_process": bool(result.meta["nmpc_process"]),
             "distance": "one lap" if lap else f"{float(distance):.0f} m",
             "distance_m": summary["distance_m"], "sim_s": sim_s, "build_s": build,
@@ -101,6 +102,22 @@ def run_row(config: str, distance: str, track, vehicle, reference, folder: Path,
             "solves": int(plan.size), "failures": int(result.meta["nmpc_failures"]),
             "lap_times_s": summary["lap_times_s"], "mcap_bytes": out.stat().st_size,
             "ticks": round(sim_s / settings.plant_dt_s)}
+
+
+def _median_row(runs: list[dict]) -> dict:
+    """The row of several repeats: the median of every timing, the rest of the first; the
+    repeats' wall times kept."""
+    import numpy as np
+
+    row = dict(runs[0])
+    for key, value in runs[0].items():
+        if key.endswith(("_s", "_ms")) and isinstance(value, float) and key != "sim_s":
+            row[key] = float(np.median([r[key] for r in runs]))
+    row["real_time_factor"] = row["sim_s"] / row["wall_s"]
+    row["real_time_factor_with_build"] = row["sim_s"] / (row["wall_s"] + row["build_s"])
+    row["repeats"] = len(runs)
+    row["wall_s_each"] = [r["wall_s"] for r in runs]
+    return row
 
 
 def _median(a):
@@ -120,19 +137,24 @@ def main(argv=None) -> int:
     parser.add_argument("--rows", default=None,
                         help=f"config:distance,... (lap or metres; default {DEFAULT_ROWS})")
     parser.add_argument("--quick", action="store_true", help=f"rows {QUICK_ROWS}")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="run the rows this many times, interleaved; medians reported")
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
     args = parser.parse_args(argv)
     spec = args.rows or (QUICK_ROWS if args.quick else DEFAULT_ROWS)
     rows = [tuple(r.split(":")) for r in spec.split(",") if r]
     track, vehicle, reference = setup()
-    results = []
+    runs: list[list[dict]] = [[] for _ in rows]
     with tempfile.TemporaryDirectory() as tmp:
-        for config, distance, *mode in rows:
-            results.append(run_row(config, distance, track, vehicle, reference, Path(tmp),
-                                   inline=mode == ["inline"]))
-            r = results[-1]
-            print(f"  done {config} {r['distance']}: {r['wall_s']:.1f} s wall, "
-                  f"{r['real_time_factor']:.2f}x real time", file=sys.stderr)
+        for _ in range(max(args.repeat, 1)):
+            for i, (config, distance, *mode) in enumerate(rows):
+                runs[i].append(run_row(config, distance, track, vehicle, reference, Path(tmp),
+                                       process=mode == ["process"]))
+                r = runs[i][-1]
+                print(f"  done {r['config']} {r['distance']}: {r['wall_s']:.1f} s wall, "
+                      f"{r['real_time_factor']:.2f}x real time, load "
+                      f"{os.getloadavg()[0]:.1f}", file=sys.stderr)
+    results = [_median_row(rs) for rs in runs]
     base = results[0]["real_time_factor"]
     for r in results:
         r["rtf_ratio_to_first"] = r["real_time_factor"] / base

@@ -184,7 +184,7 @@ def _same_run(a, b) -> None:
 
 
 def test_the_nmpc_process_changes_nothing_but_the_wall_time(thw_reference):
-    """The NMPC in its own process (the default) against in line, labelled plans over 30 m:
+    """The NMPC in its own process against in line (the default), labelled plans over 30 m:
     the same run, sample for sample, the plans in force at the same instants."""
     from lapkit.sim import worker
 
@@ -227,7 +227,7 @@ def test_an_error_in_the_nmpc_process_is_raised_in_the_loop(thw_reference):
                 raise ValueError("singular")
             return super().solve_from(*args)
 
-    settings = SimSettings(distance_m=30.0, seed=1)
+    settings = SimSettings(distance_m=30.0, seed=1, nmpc_process=True)
     with pytest.raises(NmpcProcessError, match="in the NMPC's process: ValueError: singular"):
         simulate_closed_loop(vehicle, track, reference, settings,
                              nmpc=Broken(track, reference, lookahead_s=0.05))

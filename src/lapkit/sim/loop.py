@@ -99,9 +99,11 @@ class SimSettings:
     #: lookahead is set to it). None: one control period, ``1 / nmpc_rate_hz`` (50 ms)
     plan_latency_s: float | None = None
     #: run the NMPC in a forked second process while the plant steps to the plan's activation
-    #: (lapkit.sim.worker; the same run bit for bit, faster on ≥ 2 cores). Ignored where the
-    #: platform cannot fork.
-    nmpc_process: bool = True
+    #: (lapkit.sim.worker; the same run bit for bit). Off by default: on the shared 2-core
+    #: machine it measured 1.10× slower than in line (300 m, 5 repeats, bench/simulate.py),
+    #: the child's calls slower (7.5 → 11.8 ms median) for the 4 ms a period it hides. Ignored
+    #: where the platform cannot fork.
+    nmpc_process: bool = False
     ukf_rate_hz: float = 62.5
     lowlevel_rate_hz: float = 100.0
     log_rate_hz: float = 100.0

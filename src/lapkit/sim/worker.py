@@ -6,7 +6,10 @@ to a forked child process and steps the plant meanwhile, collecting the plan whe
 (:class:`lapkit.stepping.ControlStack`). The child is a copy of the controller made at the
 fork and is called in the same order with the same arguments, so the plans — and the whole
 run — are the same as with the controller called in line (tested, bit for bit); only the
-wall time changes (the NMPC is ≈ 75 % of a lap's, and a 2-core machine runs both at once).
+wall time changes. It hides at most the loop's own work of a control period (≈ 4 ms of the
+≈ 20 ms a period costs on one core), and on the shared 2-core machine it measured 1.10×
+slower than in line (the child's calls slower, 7.5 → 11.8 ms median; bench/simulate.py), so
+it is off by default (``SimSettings.nmpc_process``): for machines with cores to spare.
 
 Only where ``fork`` exists (Linux, macOS); elsewhere :func:`available` is False and the loop
 calls the controller in line.
