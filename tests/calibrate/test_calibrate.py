@@ -150,3 +150,20 @@ def test_bad_input_is_one_line(two_laps, tmp_path):
     assert code == 2 and "must end in .toml" in err
     code, err = run_main("calibrate", two_laps, "--laps", "9", "-o", tmp_path / "c.toml")
     assert code == 2 and "no lap [9]" in err
+
+
+def test_each_kind_of_fit_has_its_line():
+    """An unidentified fit with no bound (a stiffness never seen below saturation) printed
+    a TypeError before; each kind now has its line."""
+    from lapkit.calibrate.fits import ParameterFit
+    from lapkit.cli.calibrate_cmd import fit_summary
+
+    key = "tyres.cornering_stiffness_front_npr"
+    assert fit_summary(ParameterFit(key, 2.6e5, "N/rad", 2.5e5, (2.5e5, 2.7e5))) == \
+        "2.6e+05 N/rad (95 % 2.5e+05–2.7e+05; prior 2.5e+05)"
+    assert fit_summary(ParameterFit("tyres.mu_rear", None, "-", 1.03, identified=False,
+                                    bound=0.93, bound_kind="lower")) == \
+        "not identified: ≥ 0.930 (prior 1.03)"
+    assert fit_summary(ParameterFit(key, None, "N/rad", 2.5e5, identified=False,
+                                    note="not identified: 3 samples below 85 %")) == \
+        "not identified: 3 samples below 85 % (prior 2.5e+05)"

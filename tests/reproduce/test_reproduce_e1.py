@@ -67,6 +67,12 @@ def test_the_page_and_the_sign_lapkit_finds(e1):
     # static optimum, as the paper's does
     row = _row(found, "brake ratio as braking begins − static optimum")
     assert row["same_sign"] is True and row["lapkit"] > 0
+    # and why lapkit's static ratio 1 out-brakes the dynamic balance (the paper's opposite):
+    # its model, without load transfer, overrates the rear, which it then drives past the
+    # imposed μ_lim = 0.9 (read from the plant's utilisation), while the dynamic one keeps it
+    dynamic = _zone(out, "E1-dynamic", found)["utilisation_rear"].max()
+    static = _zone(out, "E1-static-1", found)["utilisation_rear"].max()
+    assert dynamic < 0.93 < 0.96 < static
 
 
 def test_a_rerun_reuses_the_runs_and_refuses_to_overwrite(e1, tmp_path):

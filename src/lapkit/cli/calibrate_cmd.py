@@ -68,15 +68,21 @@ def calibrate(
     for why in result.skipped.values():
         console.print(f"[yellow]note:[/] {why}")
     paths = write_calibration(result, output, force=force)
-    rows = []
-    for fit in result.fits:
-        if fit.identified and fit.interval_95 is not None:
-            lo, hi = fit.interval_95
-            rows.append((fit.key, f"{fit.value:.5g} {fit.unit} (95 % {lo:.4g}–{hi:.4g}; "
-                                  f"prior {fit.prior:.4g})"))
-        elif fit.identified:
-            rows.append((fit.key, f"{fit.value:.4g} {fit.unit} (prior {fit.prior:.4g})"))
-        else:
-            rows.append((fit.key, f"not identified: ≥ {fit.bound:.3f} (prior {fit.prior:.4g})"))
+    rows = [(fit.key, fit_summary(fit)) for fit in result.fits]
     rows.append(("written", ", ".join(str(p) for p in paths.values())))
     console.print(key_value_table(f"calibrate {vehicle} · {len(loaded)} session(s)", rows))
+
+
+def fit_summary(fit) -> str:
+    """One line per fitted parameter: value and interval, the bound the data support, or
+    (when nothing bounds it) what the data lacked."""
+    if fit.identified and fit.interval_95 is not None:
+        lo, hi = fit.interval_95
+        return (f"{fit.value:.5g} {fit.unit} (95 % {lo:.4g}–{hi:.4g}; prior "
+                f"{fit.prior:.4g})")
+    if fit.identified:
+        return f"{fit.value:.4g} {fit.unit} (prior {fit.prior:.4g})"
+    if fit.bound is not None:
+        sign = "≥" if fit.bound_kind == "lower" else "≤"
+        return f"not identified: {sign} {fit.bound:.3f} (prior {fit.prior:.4g})"
+    return f"{fit.note} (prior {fit.prior:.4g})"

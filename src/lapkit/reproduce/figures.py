@@ -7,7 +7,7 @@ import numpy as np
 from lapkit.report.figures.style import FigureItem, legend, new_figure, run_colour
 from lapkit.reproduce import metrics as mx
 from lapkit.reproduce.runs import RunFrames
-from lapkit.reproduce.specs import Placement
+from lapkit.reproduce.specs import Placement, e4_tag
 
 
 def _local_s(frame, origin_m: float) -> np.ndarray:
@@ -15,7 +15,7 @@ def _local_s(frame, origin_m: float) -> np.ndarray:
 
 
 def e1_figures(runs: dict[str, RunFrames], place: Placement) -> list[FigureItem]:
-    """The paper's Figs. 7 and 8: GG trace through turn 3, then speed, brake torques and
+    """The paper's Figs. 10 and 11: GG trace through turn 3, then speed, brake torques and
     brake ratio along s."""
     z = place.turn3
     keys = ["E1-dynamic", "E1-static-1", "E1-static-3", "E1-static-5"]
@@ -52,7 +52,7 @@ def e1_figures(runs: dict[str, RunFrames], place: Placement) -> list[FigureItem]
 
 
 def e2_figure(runs: dict[str, RunFrames], place: Placement) -> FigureItem:
-    """The paper's Fig. 9: lateral error with the bounds, speed, yaw rate and sideslip."""
+    """The paper's Fig. 12: lateral error with the bounds, speed, yaw rate and sideslip."""
     z = place.turn3
     fig, ax = new_figure(2, 2, sharex=True)
     for i, k in enumerate(("E2-tau-bb", "E2-no-tau-bb")):
@@ -79,13 +79,15 @@ def e2_figure(runs: dict[str, RunFrames], place: Placement) -> FigureItem:
 
 
 def e3_figure(runs: dict[str, RunFrames]) -> FigureItem:
-    """The paper's Fig. 11: speed (with the reference) and total g along s."""
+    """The paper's Fig. 14: speed (with the reference) and total g along s."""
     fig, ax = new_figure(2, 1, sharex=True)
     for i, k in enumerate(("E3-adaptive", "E3-fixed")):
         w = runs[k].samples
         kw = {"color": run_colour(i), "lw": 1.0, "label": runs[k].label}
         ax[0, 0].plot(w["s_m"], mx.speed(w), **kw)
         ax[1, 0].plot(w["s_m"], mx.total_g(w), **kw)
+    if "v_ref_mps" in w:
+        ax[0, 0].plot(w["s_m"], w["v_ref_mps"], color="black", lw=0.8, label="reference")
     ax[0, 0].set_ylabel("V, m/s")
     ax[1, 0].set(ylabel="total acceleration, g", xlabel="s, m")
     for a in ax[:, 0]:
@@ -96,12 +98,13 @@ def e3_figure(runs: dict[str, RunFrames]) -> FigureItem:
                       "plant's nominal 1.004/1.03.", fig)
 
 
-def e4_figure(runs: dict[str, RunFrames], place: Placement) -> FigureItem:
-    """The paper's Fig. 12: lateral error, speed, total g and solve times through the
-    hairpin."""
+def e4_figure(runs: dict[str, RunFrames], place: Placement, factor: float) -> FigureItem:
+    """The paper's Fig. 15: lateral error, speed, total g and solve times through the
+    hairpin, for one drop ``factor``."""
     z = place.turn7
+    tag = e4_tag(factor)
     fig, ax = new_figure(4, 1, sharex=True)
-    for i, k in enumerate(("E4-adaptive", "E4-fixed")):
+    for i, k in enumerate((f"E4-adaptive{tag}", f"E4-fixed{tag}")):
         r = runs[k]
         w = mx.in_window(r.samples, z.entry_m - 150.0, z.apex_m + 150.0)
         kw = {"color": run_colour(i), "lw": 1.1, "label": r.label}
@@ -117,13 +120,13 @@ def e4_figure(runs: dict[str, RunFrames], place: Placement) -> FigureItem:
         a.grid(alpha=0.3)
     ax[3, 0].set_xlabel("s, m")
     legend(ax[0, 0], fontsize=8)
-    return FigureItem("e4", "E4: adaptive against fixed friction on a friction drop",
-                      f"{z.describe()}; the true friction is 0.93 × nominal from before the "
-                      "braking zone to after the apex.", fig)
+    return FigureItem(f"e4{tag}", f"E4: adaptive against fixed friction, drop {factor:g}",
+                      f"{z.describe()}; the true friction is {factor:g} × nominal from before "
+                      "the braking zone to after the apex.", fig)
 
 
 def e5_figure(runs: dict[str, RunFrames]) -> FigureItem:
-    """The paper's Fig. 10: μ̂ along s from three starts (rows), two runs each; rear left,
+    """The paper's Fig. 13: μ̂ along s from three starts (rows), two runs each; rear left,
     front right."""
     fig, ax = new_figure(3, 2, sharex=True, sharey=True)
     for row, start in enumerate(("nominal", "medium", "low")):

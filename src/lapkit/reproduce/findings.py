@@ -11,7 +11,7 @@ import numpy as np
 from lapkit.reproduce import metrics as mx
 from lapkit.reproduce.metrics import Finding
 from lapkit.reproduce.runs import RunFrames
-from lapkit.reproduce.specs import E5_STARTS, ExperimentId, Placement
+from lapkit.reproduce.specs import E4_DROP_FACTORS, E5_STARTS, ExperimentId, Placement, e4_tag
 
 #: the paper's numbers (Sec. VI)
 PAPER = {
@@ -116,11 +116,19 @@ def e3(runs: dict[str, RunFrames]) -> list[Finding]:
 
 def e4(runs: dict[str, RunFrames], place: Placement) -> list[Finding]:
     """Lateral error through the hairpin, bound violations and the run's time, on a
-    friction drop the fixed controller does not know of."""
+    friction drop the fixed controller does not know of (each drop factor)."""
+    out = []
+    for factor in E4_DROP_FACTORS:
+        out += _e4_drop(runs, place, factor)
+    return out
+
+
+def _e4_drop(runs: dict[str, RunFrames], place: Placement, factor: float) -> list[Finding]:
     z, p = place.turn7, PAPER["E4"]
+    tag = e4_tag(factor)
     vals: dict[str, dict[str, float]] = {}
     for k in ("adaptive", "fixed"):
-        r = runs[f"E4-{k}"]
+        r = runs[f"E4-{k}{tag}"]
         turn = mx.in_window(r.samples, z.entry_m, z.apex_m + 100.0)
         err = np.abs(mx.lateral_error_m(turn))
         ex = mx.bound_excess_m(r.samples, r.summary["nmpc_margin_m"])
@@ -128,16 +136,17 @@ def e4(runs: dict[str, RunFrames], place: Placement) -> list[Finding]:
                    "violations_pct": 100.0 * float(np.mean(ex > 0)),
                    "partial_s": mx.elapsed_s(r.samples)}
     out = []
+    drop = f", drop {factor:g}"
     names = {"mean_e": ("mean |lateral error| through the hairpin", "m"),
              "peak_e": ("peak |lateral error| through the hairpin", "m"),
              "violations_pct": ("samples beyond the lateral bound", "%"),
              "partial_s": ("partial lap time", "s")}
     for key, (text, unit) in names.items():
         pa, pf = p[key]
-        out.append(Finding("E4", f"{text}, adaptive", pa, vals["adaptive"][key], unit,
+        out.append(Finding("E4", f"{text}, adaptive{drop}", pa, vals["adaptive"][key], unit,
                            note="paper: turn 2 → turn 9" if key == "partial_s" else ""))
-        out.append(Finding("E4", f"{text}, fixed", pf, vals["fixed"][key], unit))
-        out.append(Finding("E4", f"{text}, adaptive − fixed", pa - pf,
+        out.append(Finding("E4", f"{text}, fixed{drop}", pf, vals["fixed"][key], unit))
+        out.append(Finding("E4", f"{text}, adaptive − fixed{drop}", pa - pf,
                            vals["adaptive"][key] - vals["fixed"][key], unit, comparison=True))
     return out
 

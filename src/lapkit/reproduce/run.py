@@ -19,7 +19,14 @@ from lapkit.reproduce import figures as fg
 from lapkit.reproduce import findings as fd
 from lapkit.reproduce.page import ExperimentPage, build_page, write_markdown
 from lapkit.reproduce.runs import RunFrames, run_and_store, stored
-from lapkit.reproduce.specs import ExperimentId, Placement, RunSpec, experiment_runs
+from lapkit.reproduce.solve_times import e6_file, e6_task
+from lapkit.reproduce.specs import (
+    E4_DROP_FACTORS,
+    ExperimentId,
+    Placement,
+    RunSpec,
+    experiment_runs,
+)
 from lapkit.sim.loop import SimSettings
 
 
@@ -56,21 +63,6 @@ def plan(settings: ReproduceSettings):
     for mu_limit in sorted({s.settings.mu_limit for s in specs}):
         compute_reference(track, vehicle, ReferenceSettings(mu_limit=mu_limit))
     return place, vehicle, specs
-
-
-def e6_task(folder: str, quick: bool, track: str, vehicle: str) -> dict:
-    """A worker's task: E6's solve timings, stored as ``E6.solves.parquet``."""
-    from lapkit.reproduce.solve_times import time_configs
-
-    table = time_configs(quick=quick, track_name=track, vehicle_name=vehicle)
-    path = Path(folder) / e6_file(quick)
-    with atomic_path(path, force=True) as tmp:
-        table.to_parquet(tmp, index=False)
-    return {"key": "E6", "calls": len(table)}
-
-
-def e6_file(quick: bool) -> str:
-    return "E6-quick.solves.parquet" if quick else "E6.solves.parquet"
 
 
 def execute(tasks: list[tuple[str, Callable, dict]], *, workers: int | None,
@@ -182,7 +174,7 @@ def _figures(e: ExperimentId, runs, place) -> list:
     if e is E.E3:
         return [fg.e3_figure(runs)]
     if e is E.E4:
-        return [fg.e4_figure(runs, place)]
+        return [fg.e4_figure(runs, place, f) for f in E4_DROP_FACTORS]
     return [fg.e5_figure(runs)]
 
 
@@ -207,10 +199,11 @@ def _setup(e: ExperimentId, place: Placement, settings: ReproduceSettings) -> li
               "the NMPC keeps 0.85; adaptive: the UKF updates it at every call.",
         E.E4: f"The paper's turn 7 (≈ 36 → 13 m/s hairpin) is lapkit's {t7.describe()}. Both "
               "controllers start from 1.004/1.03 (the paper's fixed values, the plant's "
-              "nominal), μ_lim 0.95; the true friction drops to 0.93 × nominal "
-              "from 500 m before the braking zone to 150 m after the "
-              "apex, which the fixed controller does not learn. The paper gives no profile "
-              "of its friction change; this one is lapkit's stand-in (docs/reproduce.md).",
+              "nominal), μ_lim 0.95; the true friction drops to 0.93 × nominal (the drop of the "
+              "paper's Fig. 8) and, in a second pair of runs, to 0.85 × nominal, from 500 m "
+              "before the braking zone to 150 m after the apex; the fixed controller does not "
+              "learn it. The paper gives no profile of its friction change; this one is "
+              "lapkit's stand-in (docs/reproduce.md).",
         E.E5: "Two laps from s = 0 for each initial guess (low 0.7/0.7, medium 0.85/0.85, "
               "nominal 1.003/1.04), two runs each with different sensor-noise seeds; "
               "adaptive, μ_lim 0.95, true friction nominal (1.004/1.03).",

@@ -55,7 +55,8 @@ def simulate_run(spec: RunSpec) -> RunFrames:
                                   friction=spec.friction.profile(vehicle, track.length_m))
     smp = result.samples
     samples = pd.DataFrame({c: np.asarray(smp[c], float) for c in SAMPLE_COLUMNS})
-    samples["e_ref_m"] = reference.at(samples["s_m"], "e_m")[:, 0]
+    samples["e_ref_m"], samples["v_ref_mps"] = reference.at(samples["s_m"], "e_m",
+                                                            "speed_mps").T
     wl, wr = track.at(samples["s_m"].to_numpy(), "width_left_m", "width_right_m")
     samples["width_left_m"], samples["width_right_m"] = wl, wr
     solves = pd.DataFrame({c: np.asarray(result.solves[c]) for c in SOLVE_COLUMNS})

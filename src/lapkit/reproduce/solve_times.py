@@ -12,6 +12,7 @@ configuration (``paper``: IPOPT + MUMPS, interpreted), lapkit's fastest converge
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -75,3 +76,18 @@ def statistics(table: pd.DataFrame) -> dict[str, dict[str, float]]:
                           "iterations_std": float(it.std()),
                           "calls": len(g), "failures": int((~g["success"]).sum())}
     return out
+
+
+def e6_file(quick: bool) -> str:
+    """The stored E6 table's name."""
+    return "E6-quick.solves.parquet" if quick else "E6.solves.parquet"
+
+
+def e6_task(folder: str, quick: bool, track: str, vehicle: str) -> dict:
+    """A worker's task: E6's solve timings, stored in ``folder`` (atomically)."""
+    from lapkit.fileio import atomic_path
+
+    table = time_configs(quick=quick, track_name=track, vehicle_name=vehicle)
+    with atomic_path(Path(folder) / e6_file(quick), force=True) as tmp:
+        table.to_parquet(tmp, index=False)
+    return {"key": "E6", "calls": len(table)}

@@ -130,11 +130,17 @@ ZONE_LEAD_M, ZONE_TAIL_M = 200.0, 150.0
 #: E4: how far before the hairpin's braking the run starts and the friction drop begins, m
 E4_LEAD_M, E4_DROP_LEAD_M = 700.0, 500.0
 #: E4: the true friction over the drop, × the plant's nominal (the paper gives no profile;
-#: docs/reproduce.md), and where it ends after the apex, m
-E4_DROP_FACTOR, E4_DROP_TAIL_M = 0.93, 150.0
+#: docs/reproduce.md): its Fig. 8's 0.93, and a stronger drop that exceeds μ_lim's 5 % margin
+#: by more; and where the drop ends after the apex, m
+E4_DROP_FACTORS, E4_DROP_TAIL_M = (0.93, 0.85), 150.0
 #: the paper's initial friction guesses (Sec. VI-C)
 PAPER_MU_NOMINAL = (1.003, 1.04)
 E5_STARTS = {"low": (0.7, 0.7), "medium": (0.85, 0.85), "nominal": PAPER_MU_NOMINAL}
+
+
+def e4_tag(factor: float) -> str:
+    """The key suffix of E4's runs at a drop ``factor`` (none for the first, 0.93)."""
+    return "" if factor == E4_DROP_FACTORS[0] else f"-{factor:g}"
 
 
 def _zone_window(zone: BrakingZone, quick: bool) -> tuple[float, float]:
@@ -175,13 +181,17 @@ def experiment_runs(experiment: ExperimentId, place: Placement, base: SimSetting
         s0 = z.entry_m - lead
         end = z.apex_m + E4_DROP_TAIL_M
         drop_start = z.entry_m - min(E4_DROP_LEAD_M, lead - 50.0)
-        friction = FrictionSpec(E4_DROP_FACTOR, drop_start % place.length_m,
-                                end % place.length_m)
         common = replace(base, s0_m=s0, distance_m=end - s0, mu_limit=0.95,
                          mu_init_front=1.004, mu_init_rear=1.03)
-        return [RunSpec("E4-adaptive", experiment, "adaptive", common, friction),
-                RunSpec("E4-fixed", experiment, "fixed", replace(common, controller="fixed"),
-                        friction)]
+        runs = []
+        for factor in E4_DROP_FACTORS:
+            friction = FrictionSpec(factor, drop_start % place.length_m, end % place.length_m)
+            tag = e4_tag(factor)
+            runs += [RunSpec(f"E4-adaptive{tag}", experiment, f"adaptive, drop {factor:g}",
+                             common, friction),
+                     RunSpec(f"E4-fixed{tag}", experiment, f"fixed, drop {factor:g}",
+                             replace(common, controller="fixed"), friction)]
+        return runs
     if experiment is E.E5:
         dist = 0.3 * place.length_m if quick else 2.0 * place.length_m
         runs = []
