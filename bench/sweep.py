@@ -13,7 +13,10 @@ this process, no Dask), then a fresh local cluster of each worker count. The clo
 row runs from the first submission to the last result; the cluster's start is timed apart.
 Overhead per task = (wall × workers − Σ task wall on the workers) / tasks: the time a worker
 spent not running a task (scheduling, transfers, the idle tail of the last tasks), given as a
-fraction of the mean task. ``noop`` rows: 200 empty tasks on one worker, the bare round trip.
+fraction of the median task; ``busy`` = Σ task wall / (wall × workers), the share of the time the
+workers ran a task. ``load`` is the machine's 1-minute load average at the row's start and end
+(other processes slow each task, not the scheduling: read ``busy`` for the layer and ``task med
+s`` for the machine). ``noop`` rows: 200 empty tasks on one worker, the bare round trip.
 Compiled libraries are built (or loaded) once before any clock starts, and every worker imports
 the task's modules (its warm-up, ``warm s``, once per worker process) before its row's clock.
 """
@@ -67,6 +70,7 @@ def warm_up(tasks) -> None:
 def serial_row(tasks) -> dict:
     from lapkit.scale.tasks import execute
 
+    load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     outcomes = [execute(t.key, t.fn, t.kwargs) for t in tasks]
     wall = time.perf_counter() - t0
@@ -76,6 +80,7 @@ def serial_row(tasks) -> dict:
             "warm_up_s": 0.0, "wall_s": wall, "tasks_per_min": 60 * len(tasks) / wall,
             "task_median_s": statistics.median(task_s), "task_sum_s": sum(task_s),
             "overhead_per_task_s": (wall - sum(task_s)) / len(tasks),
+            "busy_fraction": sum(task_s) / wall, "load_1min": (load0, os.getloadavg()[0]),
             "peak_rss_mib": max(o.peak_rss_mib for o in outcomes)}
 
 
@@ -88,7 +93,9 @@ def dask_row(name: str, tasks, workers: int) -> dict:
         t1 = time.perf_counter()
         client.run(import_task_modules)  # every worker, before the clock
         warm = time.perf_counter() - t1
+        load0 = os.getloadavg()[0]
         run = run_tasks(tasks, client=client)
+        load1 = os.getloadavg()[0]
     assert not run.failed, [o.error for o in run.failed]
     task_s = [o.wall_s for o in run.outcomes.values()]
     idle = (run.wall_s * workers - sum(task_s)) / len(tasks)
@@ -96,6 +103,7 @@ def dask_row(name: str, tasks, workers: int) -> dict:
             "warm_up_s": warm, "wall_s": run.wall_s, "tasks_per_min": 60 * len(tasks) / run.wall_s,
             "task_median_s": statistics.median(task_s), "task_sum_s": sum(task_s),
             "overhead_per_task_s": idle,
+            "busy_fraction": sum(task_s) / (run.wall_s * workers), "load_1min": (load0, load1),
             "peak_rss_mib": max(o.peak_rss_mib for o in run.outcomes.values())}
 
 
@@ -149,7 +157,8 @@ def main(argv=None) -> int:
         return 0
     head = (f"{'row':<10}{'wkr':>4}{'tasks':>6}{'start s':>8}{'warm s':>7}{'wall s':>8}"
             f"{'tasks/min':>10}{'× 1w':>8}"
-            f"{'task med s':>11}{'overhead/task':>14}{'of task':>8}{'peak MiB':>9}")
+            f"{'task med s':>11}{'overhead/task':>14}{'of task':>8}{'busy':>6}{'peak MiB':>9}"
+            f"{'load':>10}")
     print(head)
     for r in rows:
         frac = "" if r["overhead_fraction"] is None else f"{100 * r['overhead_fraction']:.1f} %"
@@ -158,7 +167,8 @@ def main(argv=None) -> int:
         print(f"{r['row']:<10}{r['workers']:>4}{r['tasks']:>6}{r['startup_s']:>8.1f}"
               f"{r['warm_up_s']:>7.1f}{r['wall_s']:>8.1f}{r['tasks_per_min']:>10.2f}"
               f"{r['speedup_vs_1w']:>8.2f}"
-              f"{r['task_median_s']:>11.2f}{over:>14}{frac:>8}{r['peak_rss_mib']:>9.0f}")
+              f"{r['task_median_s']:>11.2f}{over:>14}{frac:>8}{r['busy_fraction']:>6.2f}"
+              f"{r['peak_rss_mib']:>9.0f}{r['load_1min'][0]:>5.1f}→{r['load_1min'][1]:<4.1f}")
     vs = summary["overhead_1w_vs_serial_fraction"]
     print(f"scheduler overhead per task on 1 worker: {100 * summary['overhead_1w_fraction']:.2f} %"
           f" of a task (target ≤ 5 %: {'met' if summary['meets_target'] else 'MISSED'})"
