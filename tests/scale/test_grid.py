@@ -43,6 +43,8 @@ def test_the_grid_is_the_product_of_its_lists_for_each_point():
     ({"grid": {"seed": [1]}, "points": [{"seed": 2}]}, "points[0].seed: is set both"),
     ({"grid": {"seed": [1, 1]}}, "is the same as point 0"),
     ({"plant_dt_s": -0.002}, "points[0]: plant_dt_s: must be > 0"),
+    ({"reference_mu_limit": 1.2}, "reference_mu_limit: must be in [0.1, 1]"),
+    ({"label": 3}, "label: must be a non-empty string"),
 ])
 def test_a_mistake_is_one_line_naming_the_key(data, names):
     with pytest.raises(ParameterError) as err:

@@ -69,7 +69,7 @@ def scheduler_address(scheduler: str) -> str:
     file it names. A missing or unreadable file is an :class:`InputError`."""
     if scheduler.startswith(SCHEMES):
         return scheduler
-    path = Path(scheduler)
+    path = Path(scheduler).expanduser()
     if not path.is_file():
         raise InputError("neither a scheduler address (tcp://HOST:8786) nor a scheduler file",
                          source=scheduler)

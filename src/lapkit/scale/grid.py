@@ -3,7 +3,7 @@
 ::
 
     # every point: these keys (any SimSettings field, and track, vehicle, plant, mu_profile,
-    # label)
+    # reference_mu_limit, label)
     track = "thunderhill_west"
     solver = "rti-hpipm"
     distance_m = 300.0
@@ -58,9 +58,12 @@ class RearWheelSpeed(enum.Enum):
 
 #: the keys of a point besides SimSettings' fields: where, which cars, the true friction
 #: (``nominal``, ``drop`` or a profile TOML) and a free label
-EXTRA_KEYS: dict[str, tuple[type, str]] = {
+EXTRA_KEYS: dict[str, tuple[type, Any]] = {
     "track": (str, "thunderhill_west"), "vehicle": (str, "lc500"), "plant": (str, ""),
     "mu_profile": (str, "nominal"), "label": (str, ""),
+    #: the μ_lim of the reference lap (default: the point's ``mu_limit``, as ``lapkit
+    #: simulate --reference-mu-limit``): one reference for a sweep over ``mu_limit``
+    "reference_mu_limit": (float, None),
 }
 #: a sweep point calls its NMPC in line unless the point says ``nmpc_process = true``: the
 #: sweep's parallelism is across points, one worker process per core (a forked NMPC per point
@@ -74,7 +77,7 @@ RANGES: dict[str, tuple[float, float]] = {
     "mu_init": (0.3, 1.6), "mu_init_front": (0.3, 1.6), "mu_init_rear": (0.3, 1.6),
     "mu_limit": (0.1, 1.0), "static_brake_ratio": (0.05, 20.0), "seed": (0, 2**32 - 1),
     "s0_m": (0.0, 1e6), "shift_min_interval_s": (0.0, 10.0),
-    "ukf_initial_friction_variance": (1e-8, 1.0),
+    "ukf_initial_friction_variance": (1e-8, 1.0), "reference_mu_limit": (0.1, 1.0),
 }
 #: settings whose value is one of a set of names
 CHOICES: dict[str, type[enum.Enum]] = {"controller": Controller,
@@ -156,6 +159,13 @@ def check_value(name: str, value: Any, where: str) -> Any:
     """``value`` of key ``name`` checked (type, range, choices); ``where`` names it in the
     error (``grid.seed``). Returns it (an int given for a float field as a float)."""
     fields = sim_fields()
+    if name in EXTRA_KEYS and EXTRA_KEYS[name][0] is float:
+        if not _number(value) or not math.isfinite(value):
+            raise ParameterError(f"must be a number, got {value!r}", source=where)
+        lo, hi = RANGES[name]
+        if not lo <= value <= hi:
+            raise ParameterError(f"must be in [{lo:g}, {hi:g}], got {value}", source=where)
+        return float(value)
     if name in EXTRA_KEYS:
         if not isinstance(value, str) or (name != "label" and not value):
             raise ParameterError(f"must be a non-empty string, got {value!r}", source=where)

@@ -158,13 +158,13 @@ def prepare(grid: SweepGrid, inputs: SweepInputs | None = None, *,
     for point in grid.points:
         settings = point.sim_settings()
         track, model, plant, profile = _specs(point)
-        ref_key = (track, model, settings.mu_limit)
+        ref_mu = point.get("reference_mu_limit") or settings.mu_limit
+        ref_key = (track, model, ref_mu)
         if ref_key not in references:
             if status is not None:
-                status(f"reference {track} · {model} · μ_lim {settings.mu_limit:g}")
+                status(f"reference {track} · {model} · μ_lim {ref_mu:g}")
             references[ref_key], _ = compute_reference(
-                inputs.tracks[track], inputs.vehicles[model],
-                ReferenceSettings(mu_limit=settings.mu_limit))
+                inputs.tracks[track], inputs.vehicles[model], ReferenceSettings(mu_limit=ref_mu))
         tasks.append(Task(point.key, run_point, {
             "index": point.index, "key": point.key, "values": point.values,
             "track": inputs.tracks[track], "vehicle": inputs.vehicles[model],
