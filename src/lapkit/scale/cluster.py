@@ -105,7 +105,8 @@ def _probe(address: str, settings: ClusterSettings) -> None:
 
     def fail(err: BaseException) -> InputError:
         why = getattr(err, "strerror", None) or str(err) or "no answer"
-        return InputError(f"cannot reach the Dask scheduler within {timeout:g} s "
+        within = "" if isinstance(err, ConnectionRefusedError) else f" within {timeout:g} s"
+        return InputError(f"cannot reach the Dask scheduler{within} "
                           f"({type(err).__name__}: {why})", source=settings.scheduler)
 
     if address.startswith("tcp://"):
