@@ -26,9 +26,9 @@ def sweep(
     """Simulate every point of a grid (Dask workers); a rerun resumes where it stopped."""
     from lapkit.errors import InputError, OutputExistsError
     from lapkit.fileio import refuse_inputs
-    from lapkit.scale import ClusterSettings, ResultStore, open_client, parts_dir_for
+    from lapkit.scale import ClusterSettings, ResultStore, parts_dir_for
     from lapkit.scale.grid import load_grid
-    from lapkit.scale.sweep import prepare, resolve_inputs
+    from lapkit.scale.sweep import resolve_inputs
 
     if output.suffix != ".parquet":
         raise InputError("the output must end in .parquet", source=output)
@@ -53,6 +53,21 @@ def sweep(
             return
     if force:
         store.clear()
+    try:
+        run, startup_s = _connect_prepare_run(points, inputs, cluster, store, scheduler)
+    except KeyboardInterrupt:
+        console.print(f"[red]interrupted[/]: {len(store.done_keys())} points kept in "
+                      f"{store.folder}; run the same command again to resume")
+        raise typer.Exit(130) from None
+    _finish(run, points, store, grid, output, scheduler, startup_s)
+
+
+def _connect_prepare_run(points, inputs, cluster, store, scheduler):
+    """Reach (or start) the cluster first — an unreachable scheduler fails before any
+    reference is solved —, then the references and the tasks, then the run."""
+    from lapkit.scale import open_client
+    from lapkit.scale.sweep import prepare
+
     with contextlib.ExitStack() as stack:
         t0 = time.perf_counter()
         with console.status("starting the workers" if scheduler is None else
@@ -61,8 +76,7 @@ def sweep(
         startup_s = time.perf_counter() - t0
         with console.status("loading the tracks, vehicles and references") as status:
             tasks = prepare(points, inputs, status=lambda text: status.update(text))
-        run = _run(tasks, client, store)
-    _finish(run, points, store, grid, output, scheduler, startup_s)
+        return _run(tasks, client, store), startup_s
 
 
 def _run(tasks, client, store):
@@ -102,13 +116,8 @@ def _run(tasks, client, store):
             fractions[ev["key"]] = float(ev.get("fraction", 0.0))
             redraw()
 
-        try:
-            return run_tasks(tasks, client=client, store=store, progress=on_progress,
-                             on_event=on_event)
-        except KeyboardInterrupt:
-            console.print(f"[red]interrupted[/]: {len(store.done_keys())} points kept in "
-                          f"{store.folder}; run the same command again to resume")
-            raise typer.Exit(130) from None
+        return run_tasks(tasks, client=client, store=store, progress=on_progress,
+                         on_event=on_event)
 
 
 def _finish(run, points, store, grid: Path, output: Path, scheduler: str | None,
