@@ -25,7 +25,7 @@ def test_two_processes_compile_the_same_function_once(tmp_path):
     log = tmp_path / "compiler-calls.txt"
     cc = tmp_path / "cc.sh"
     # a compiler that records each call and is slow enough for the two builds to overlap
-    cc.write_text(f"#!/bin/sh\necho call >> {log}\nsleep 1\nexec gcc \"$@\"\n")
+    cc.write_text(f"#!/bin/sh\necho call >> {log}\nsleep 0.7\nexec gcc \"$@\"\n")
     cc.chmod(0o755)
     env = {**os.environ, "LAPKIT_CACHE_DIR": str(tmp_path / "cache"), "CC": str(cc)}
     procs = [subprocess.Popen([sys.executable, "-c", SCRIPT], env=env, text=True,

@@ -33,12 +33,12 @@ def client():
 
 def test_values_come_back_in_order_from_both_workers(client):
     xs = [0.5, 1.0, 1.5, 2.0, 2.5, 3.0]
-    run = run_tasks([Task(f"x{x}", _tasks.square, {"x": x, "sleep_s": 0.2}) for x in xs],
+    run = run_tasks([Task(f"x{x}", _tasks.square, {"x": x, "sleep_s": 0.15}) for x in xs],
                     client=client)
     assert run.workers == 2 and not run.failed
     assert [v["x2"] for v in run.values()] == [x * x for x in xs]
-    assert len({o.worker for o in run.outcomes.values()}) == 2  # 6 × 0.2 s: both took some
-    assert all(o.wall_s >= 0.2 and o.peak_rss_mib > 10 for o in run.outcomes.values())
+    assert len({o.worker for o in run.outcomes.values()}) == 2  # 6 × 0.15 s: both took some
+    assert all(o.wall_s >= 0.15 and o.peak_rss_mib > 10 for o in run.outcomes.values())
 
 
 def test_an_existing_cluster_by_address_and_by_scheduler_file(client, tmp_path):
