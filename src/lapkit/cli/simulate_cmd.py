@@ -50,8 +50,8 @@ def simulate(
                                                   "sweep over --mu-limit may hold it."),
     solver: str = typer.Option("rti-hpipm", "--solver",
                                help="NMPC solver configuration (lapkit.nmpc.PRESETS; default "
-                                    "the real-time iteration; ipopt-warm: the converged "
-                                    "interior point, ≈ 25× slower)."),
+                                    "the real-time iteration, ≈ 3× real time; ipopt-warm: the "
+                                    "converged interior point, ≈ 10× slower)."),
     seed: int = typer.Option(0, "--seed", help="Sensor-noise seed."),
     manoeuvre: str = typer.Option(None, "--manoeuvre",
                                   help="steps | ramp-steer: open-loop calibration run."),
