@@ -11,9 +11,15 @@ import textwrap
 import pytest
 
 SCRIPT = textwrap.dedent("""
+    import os, pathlib, sys, time
     import casadi as ca
     from lapkit.codegen import compiled_function
 
+    # a barrier: both processes ask for the library at the same moment
+    here = pathlib.Path(os.environ["BARRIER_DIR"])
+    (here / f"ready-{sys.argv[1]}").touch()
+    while len(list(here.glob("ready-*"))) < 2:
+        time.sleep(0.01)
     x = ca.SX.sym("x")
     fn = ca.Function("locktest", [x], [ca.sin(x) * x])
     out = compiled_function(fn, "locktest", fallback=False)
@@ -27,10 +33,13 @@ def test_two_processes_compile_the_same_function_once(tmp_path):
     # a compiler that records each call and is slow enough for the two builds to overlap
     cc.write_text(f"#!/bin/sh\necho call >> {log}\nsleep 0.7\nexec gcc \"$@\"\n")
     cc.chmod(0o755)
-    env = {**os.environ, "LAPKIT_CACHE_DIR": str(tmp_path / "cache"), "CC": str(cc)}
-    procs = [subprocess.Popen([sys.executable, "-c", SCRIPT], env=env, text=True,
+    barrier = tmp_path / "barrier"
+    barrier.mkdir()
+    env = {**os.environ, "LAPKIT_CACHE_DIR": str(tmp_path / "cache"), "CC": str(cc),
+           "BARRIER_DIR": str(barrier)}
+    procs = [subprocess.Popen([sys.executable, "-c", SCRIPT, str(k)], env=env, text=True,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-             for _ in range(2)]
+             for k in range(2)]
     results = [p.communicate(timeout=120) for p in procs]
     for p, (out, err) in zip(procs, results, strict=True):
         assert p.returncode == 0, err
