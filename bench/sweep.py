@@ -72,7 +72,8 @@ def serial_row(tasks) -> dict:
 
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
-    outcomes = [execute(t.key, t.fn, t.kwargs) for t in tasks]
+    outcomes = [execute(t.key, t.fn, t.kwargs, reports_progress=t.reports_progress)
+                for t in tasks]
     wall = time.perf_counter() - t0
     assert all(o.ok for o in outcomes), [o.error for o in outcomes if not o.ok]
     task_s = [o.wall_s for o in outcomes]

@@ -102,6 +102,10 @@ def test_tasks_report_progress_to_the_client(client):
     time.sleep(0.3)  # events travel through the scheduler; the last may trail the result
     assert events and {e["key"] for e in events} == {"a"}
     assert [e["done"] for e in events] == sorted(e["done"] for e in events)
+    # nobody listening: the task still gets its callback
+    quiet = run_tasks([Task("b", _tasks.steps, {"n": 1}, reports_progress=True)],
+                      client=client)
+    assert quiet.outcomes["b"].ok, quiet.outcomes["b"].error
 
 
 def test_store_parts_are_whole_and_reserved_columns_refused(tmp_path):

@@ -117,7 +117,7 @@ def run_tasks(tasks: Sequence[Task], *, workers: int | None = None,
         tell(None, 0.0)
         run_id = uuid.uuid4().hex[:8]
         pending = {client.submit(execute, t.key, t.fn, t.kwargs,
-                                 topic if t.reports_progress and on_event else None,
+                                 topic if on_event is not None else None, t.reports_progress,
                                  key=f"lapkit-{run_id}-{i}", pure=False): t.key
                    for i, t in enumerate(todo)}
         try:

@@ -37,7 +37,8 @@ class Task:
     :class:`~lapkit.scale.store.ResultStore`); ``fn`` must be a module-level function (workers
     import it by name) and ``kwargs`` and the return value picklable. With a store the return
     value must be a ``dict`` (one row) or a ``pandas.DataFrame``. ``reports_progress``: ``fn``
-    takes ``progress=callable(dict)`` and its calls reach ``run_tasks(on_event=...)``.
+    takes ``progress=callable(dict)`` (always given) and its calls reach
+    ``run_tasks(on_event=...)`` when the caller listens.
     """
 
     key: str
@@ -96,18 +97,25 @@ def _throttled(send: Callable[[dict], None]) -> Callable[[dict], None]:
     return report
 
 
+def _ignore(payload: dict) -> None:
+    """The progress callback of a task whose caller does not listen."""
+
+
 def execute(key: str, fn: Callable[..., Any], kwargs: Mapping[str, Any],
-            topic: str | None = None) -> TaskOutcome:
+            topic: str | None = None, reports_progress: bool = False) -> TaskOutcome:
     """Run one task here (on a worker, or in-process) and never raise: the outcome carries
-    the value or the error. With ``topic``, a progress-reporting ``fn`` gets a ``progress``
-    callback that publishes ``{"key": key, **payload}`` as a Dask event on that topic."""
+    the value or the error. A ``reports_progress`` task gets a ``progress`` callback: with
+    ``topic`` it publishes ``{"key": key, **payload}`` as a Dask event on that topic (from a
+    worker), else it does nothing."""
     kw = dict(kwargs)
-    if topic is not None:
+    if reports_progress and topic is not None:
         from distributed import get_worker
 
         worker = get_worker()
         kw[PROGRESS_KWARG] = _throttled(
             lambda payload: worker.log_event(topic, {"key": key, **payload}))
+    elif reports_progress:
+        kw[PROGRESS_KWARG] = _ignore
     where = f"{socket.gethostname()}:{os.getpid()}"
     t0 = time.perf_counter()
     try:
