@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 
 import pytest
@@ -115,9 +116,11 @@ def test_a_calibration_sidecar_adds_its_table_and_figures(report_inputs, tmp_pat
     assert code == 0, err
     page = out.read_text(encoding="utf-8")
     assert '<table id="table-calibration">' in page
-    row = page[page.index("<td>load_transfer_k</td>"):].split("</tr>")[0]
-    assert [c.split("</td>")[0] for c in row.split("<td>")[1:9]] == [
-        "load_transfer_k", "3.07", "1/s", "2.91", "3.22", "3.01", "0.0004", "1200"]
+    start = page.index('<table id="table-calibration">')
+    row = next(r for r in page[start:].split("</tr>") if ">load_transfer_k</td>" in r)
+    cells = re.findall(r"<td[^>]*>(.*?)</td>", row)
+    assert cells[:8] == ["load_transfer_k", "3.07", "1/s", "2.91", "3.22", "3.01", "0.0004",
+                         "1200"]
     assert "Calibration: pitch response fit" in page
     (tmp_path / "car.pitch_fit.png").unlink()
     code, err = run_main("report", sample, "--calibration", sidecar, "-o", tmp_path / "x.html")

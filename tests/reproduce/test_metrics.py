@@ -41,14 +41,6 @@ def test_bound_excess_left_and_right():
     np.testing.assert_allclose(mx.bound_excess_m(frame, 1.16), [0.16, -3.84, 0.16])
 
 
-def test_convergence_time_is_the_last_departure():
-    t = np.arange(10.0)
-    mu = np.array([0.7, 0.8, 0.9, 0.99, 1.01, 0.95, 1.0, 1.0, 1.01, 1.0])
-    # |mu − 1.0| > 0.02 last at t = 5 (0.95), so converged from t = 6
-    assert mx.converged_after_s(t, mu, 1.0) == 6.0
-    assert math.isnan(mx.converged_after_s(t, np.r_[mu[:-1], 0.5], 1.0))
-
-
 @given(paper=st.floats(-10, 10).filter(lambda v: abs(v) > 1e-6),
        lapkit=st.floats(-10, 10).filter(lambda v: abs(v) > 1e-6))
 @settings(max_examples=50, deadline=None)
@@ -114,3 +106,21 @@ def test_brake_ratio_onset_skips_light_pre_braking():
                           "brake_torque_rear_nm": rear})
     assert mx.brake_ratio_onset(frame) == pytest.approx(1.5)
     assert mx.brake_ratio_high(frame) == pytest.approx(1.5)
+
+
+def test_trail_braking_is_combined_g_only_while_braking_in_a_turn():
+    g = 9.81
+    frame = pd.DataFrame({"ax_mps2": [-0.9 * g, -0.6 * g, -0.1 * g, 0.2 * g],
+                          "ay_mps2": [0.1 * g, 0.8 * g, 0.99 * g, 0.9 * g]})
+    # only the second sample is braking (< −0.2 g) while cornering (> 0.3 g): 1.0 g
+    assert mx.trail_braking_g(frame) == pytest.approx(1.0)
+
+
+def test_agreement_distance_is_where_the_spread_last_exceeds_the_tolerance():
+    s = np.array([0.0, 100.0, 200.0, 300.0, 400.0])
+    traces = np.array([[0.70, 0.90, 1.00, 1.01, 1.00],
+                       [1.00, 1.05, 0.96, 1.00, 1.01],
+                       [0.85, 1.00, 1.00, 1.02, 1.00]])
+    # spreads 0.30, 0.15, 0.04, 0.02, 0.01: beyond 0.03 last at s = 200 m
+    assert mx.agreement_distance_m(s, traces, 0.03) == 300.0
+    assert math.isnan(mx.agreement_distance_m(s, traces, 0.005))

@@ -42,6 +42,16 @@ def e1(runs: dict[str, RunFrames], place: Placement, vehicle) -> list[Finding]:
                        p["dynamic"] - p[paper_best], peaks["dynamic"] - peaks[best_static], "g",
                        comparison=True,
                        note=f"best static: paper {paper_best[7:]}, lapkit {best_static[7:]}"))
+    trail = {n: mx.trail_braking_g(mx.in_window(runs[f"E1-{n}"].samples, z.entry_m - 50.0,
+                                                 z.apex_m))
+             for n in ("dynamic", "static-1", "static-3", "static-5")}
+    best_trail = max(("static-1", "static-3", "static-5"), key=trail.get)
+    out.append(Finding("E1", "peak combined g while trail braking, dynamic − best static", 1.0,
+                       trail["dynamic"] - trail[best_trail], "g", comparison=True,
+                       sign_only=True,
+                       note="paper: a larger GG trace in the trail-braking section for the "
+                            f"dynamic balance; trail braking: |a_y| > {mx.TRAIL_AY_G} g and "
+                            f"a_x < −{mx.TRAIL_AX_G} g; lapkit's best static: {best_trail[7:]}"))
     for name in ("dynamic", "static-1", "static-3", "static-5"):
         zone = mx.in_window(runs[f"E1-{name}"].samples, z.entry_m - 50.0, z.apex_m)
         out.append(Finding("E1", f"largest rear utilisation while braking, {name}", 0.9,
@@ -152,30 +162,37 @@ def _e4_drop(runs: dict[str, RunFrames], place: Placement, factor: float) -> lis
 
 
 def e5(runs: dict[str, RunFrames]) -> list[Finding]:
-    """Where the UKF ends from each start, and how fast it gets there."""
-    finals, times = {"front": [], "rear": []}, {"front": [], "rear": []}
-    below = 0
+    """Where the UKF ends from each start, against the truth, and from where along the lap
+    the six runs agree."""
     keys = [k for k in runs if k.startswith("E5-")]
-    for key in keys:
-        u = runs[key].ukf
-        t = u["t_s"].to_numpy()
-        last = t >= t[-1] - 10.0
-        for axle in ("front", "rear"):
-            mu = u[f"mu_{axle}_est"].to_numpy()
-            final = float(mu[last].mean())
-            finals[axle].append(final)
-            times[axle].append(mx.converged_after_s(t, mu, final))
-        below += finals["front"][-1] < finals["rear"][-1]
     out = []
+    below = 0
+    finals = {}
     for axle in ("front", "rear"):
-        f = np.asarray(finals[axle])
-        out.append(Finding("E5", f"final μ̂_{axle[0]}, spread over the {len(f)} runs "
-                           f"({len(E5_STARTS)} starts × 2)", None, float(f.max() - f.min()),
-                           note="paper: converges near similar values from every start"))
-        out.append(Finding("E5", f"final μ̂_{axle[0]}, mean", None, float(f.mean())))
-        out.append(Finding("E5", f"time to within {mx.CONVERGED_MU} of the final μ̂_"
-                           f"{axle[0]}, slowest run", None, float(np.nanmax(times[axle])),
-                           "s"))
+        grid, traces, truth = None, [], []
+        for key in keys:
+            r = runs[key]
+            u = r.ukf
+            t = u["t_s"].to_numpy()
+            s = np.interp(t, r.samples["t_s"], r.samples["s_m"])
+            mu = u[f"mu_{axle}_est"].to_numpy()
+            grid = s if grid is None else grid
+            traces.append(np.interp(grid, s, mu))
+            truth.append(float(u[f"mu_{axle}_true"].to_numpy()[-1]))
+            finals.setdefault(key, {})[axle] = float(mu[t >= t[-1] - 10.0].mean())
+        f = np.asarray([finals[k][axle] for k in keys])
+        agree_m = mx.agreement_distance_m(grid, np.vstack(traces), mx.AGREEMENT_MU)
+        a = axle[0]
+        out += [Finding("E5", f"final μ̂_{a} (last 10 s), spread over the {len(f)} runs "
+                        f"({len(E5_STARTS)} starts × 2)", None, float(f.max() - f.min()),
+                        note="paper: converges near similar values from every start"),
+                Finding("E5", f"final μ̂_{a}, mean − the true μ_{a}", None,
+                        float(f.mean() - np.mean(truth)),
+                        note=f"true {np.mean(truth):.3f}"),
+                Finding("E5", f"distance after which all runs' μ̂_{a} stay within "
+                        f"{mx.AGREEMENT_MU}", None, agree_m, "m",
+                        note="from the lap's start; the low start sees the least excitation")]
+    below = sum(finals[k]["front"] < finals[k]["rear"] for k in keys)
     out.append(Finding("E5", "runs ending with μ̂_f < μ̂_r", None, float(below),
                        note=f"of {len(keys)}; paper: front below rear in all six"))
     return out

@@ -16,8 +16,10 @@ import pandas as pd
 G_MPS2 = 9.81
 #: a brake torque below this (N m, ≤ 0) counts as braking for the brake ratio
 BRAKING_NM = -100.0
-#: μ̂ within this of its final value counts as converged (E5)
-CONVERGED_MU = 0.02
+#: E5: the runs agree when all their estimates are within this of each other
+AGREEMENT_MU = 0.03
+#: trail braking: cornering above TRAIL_AY_G while decelerating beyond TRAIL_AX_G, g (E1)
+TRAIL_AY_G, TRAIL_AX_G = 0.3, 0.2
 
 
 @dataclass(frozen=True)
@@ -105,6 +107,14 @@ def brake_ratio_high(samples: pd.DataFrame, q: float = 95.0) -> float:
     return float(np.percentile(ratio, q)) if ratio.size else math.nan
 
 
+def trail_braking_g(samples: pd.DataFrame) -> float:
+    """The largest combined acceleration (g) while braking in a turn (``TRAIL_*``)."""
+    ax = samples["ax_mps2"].to_numpy() / G_MPS2
+    ay = samples["ay_mps2"].to_numpy() / G_MPS2
+    sel = (np.abs(ay) > TRAIL_AY_G) & (ax < -TRAIL_AX_G)
+    return float(np.hypot(ax[sel], ay[sel]).max()) if sel.any() else math.nan
+
+
 def peak_utilisation(samples: pd.DataFrame, axle: str) -> float:
     """The largest friction utilisation of an axle (the plant's, 1 = saturated)."""
     return float(samples[f"utilisation_{axle}"].max())
@@ -137,12 +147,13 @@ def elapsed_s(samples: pd.DataFrame) -> float:
     return float(t[-1] - t[0]) if t.size else math.nan
 
 
-def converged_after_s(t_s: np.ndarray, mu: np.ndarray, final: float,
-                      tol: float = CONVERGED_MU) -> float:
-    """The time after which ``mu`` stays within ``tol`` of ``final`` (NaN: never)."""
-    off = np.flatnonzero(np.abs(mu - final) > tol)
+def agreement_distance_m(s_m: np.ndarray, traces: np.ndarray, tol: float) -> float:
+    """The first ``s`` after which the spread (max − min) of ``traces`` (one row per run,
+    sampled on ``s_m``) stays within ``tol`` (NaN: never)."""
+    spread = traces.max(axis=0) - traces.min(axis=0)
+    off = np.flatnonzero(spread > tol)
     if off.size == 0:
-        return float(t_s[0])
-    if off[-1] + 1 >= t_s.size:
+        return float(s_m[0])
+    if off[-1] + 1 >= s_m.size:
         return math.nan
-    return float(t_s[off[-1] + 1])
+    return float(s_m[off[-1] + 1])

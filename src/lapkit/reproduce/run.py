@@ -225,4 +225,4 @@ def _notes(settings: ReproduceSettings, place: Placement) -> list[str]:
             "Thunderhill West is the 2016 short configuration); each experiment's zone is "
             "chosen by the paper's description of its turn, as its section says.",
             "Where lapkit's difference has the other sign from the paper's, the row says "
-            "**no**; docs/reproduce.md says what was found about why."]
+            "\"no\"; docs/reproduce.md says what was found about why."]
