@@ -10,7 +10,9 @@ from lapkit.cli.output import console, key_value_table
 
 
 def replay(
-    session: Path = typer.Argument(..., help="Session table from `lapkit ingest` (.parquet)."),
+    sessions: list[Path] = typer.Argument(..., help="Session table(s) from `lapkit ingest` "
+                                          "(.parquet); several: each replayed whole as one "
+                                          "task, into the folder -o."),
     reference: Path = typer.Option(..., "--reference", help="Reference lap from "
                                    "`lapkit reference` (.parquet), of the session's track."),
     vehicle: str = typer.Option(None, "--vehicle", help="Preset name or vehicle TOML "
@@ -32,13 +34,15 @@ def replay(
     to_s: float = typer.Option(None, "--to-s", help="... to here, m (across the line "
                                "when smaller than --from-s)."),
     workers: int = typer.Option(1, "--workers", min=1, max=64,
-                                help="Segments with a warm-up overlap, each a Dask task on "
-                                     "its own worker process (local unless --scheduler)."),
+                                help="One session: segments with a warm-up overlap, each a "
+                                     "Dask task on its own worker process (local unless "
+                                     "--scheduler). Several: sessions at once."),
     scheduler: str = typer.Option(None, "--scheduler", help="Run the segments on an existing "
                                   "Dask cluster: tcp://HOST:8786 or a scheduler file (the "
                                   "workers must read the session and reference files)."),
     output: Path = typer.Option(..., "-o", "--output", help="Per-solve table (.parquet); "
-                                ".plans.parquet, .ukf.parquet and .json are written beside."),
+                                ".plans.parquet, .ukf.parquet and .json are written beside. "
+                                "With several sessions: a folder (STEM.replay.parquet each)."),
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
 ) -> None:
     """Replay a log: what lapkit's NMPC and UKF would have done at every instant."""
@@ -56,6 +60,11 @@ def replay(
     settings = ReplaySettings(config=config, rate_hz=rate_hz, ukf=ukf, mu_init=mu_init,
                               mu_limit=mu_limit, lap=lap, from_s_m=from_s, to_s_m=to_s,
                               ukf_process_noise_psd=read_ukf_noise(ukf_noise))
+    if len(sessions) > 1:
+        _replay_many(sessions, reference, output, settings, vehicle=vehicle, force=force,
+                     workers=workers, scheduler=scheduler)
+        return
+    session = sessions[0]
     outputs = check_outputs(output, force=force)
     refuse_inputs(outputs.values(), [session, session.with_suffix(".json"), reference,
                                      reference.with_suffix(".json")])
@@ -109,3 +118,49 @@ def replay(
     for w in result.meta["warnings"]:
         console.print(f"[yellow]warning:[/] {w}")
 
+
+
+def _replay_many(sessions, reference, folder: Path, settings, *, vehicle, force, workers,
+                 scheduler) -> None:
+    """Several sessions: each a task, into ``folder`` (lapkit.replay.batch)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from lapkit.fileio import refuse_inputs
+    from lapkit.ingest.session import Session
+    from lapkit.reference import Reference
+    from lapkit.replay.batch import batch_output, check_batch, replay_many
+    from lapkit.replay.output import output_paths
+    from lapkit.replay.session_replay import check_reference
+
+    check_batch(sessions, folder)
+    ref = Reference.load(reference)
+    for s in sessions:  # every input read and checked before any work
+        check_reference(Session.load(s), ref, str(reference))
+        refuse_inputs(output_paths(batch_output(folder, s)).values(),
+                      [s, s.with_suffix(".json"), reference, reference.with_suffix(".json")])
+    columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("{task.fields[info]}"))
+    with Progress(*columns, console=console, transient=True) as bar:
+        task = bar.add_task("replay", total=len(sessions), info="starting the workers")
+
+        def report(done: int, total: int, key: str) -> None:
+            bar.update(task, completed=done, total=total, info=Path(key).name if key else "")
+
+        outcomes = replay_many(list(sessions), reference, folder, settings, vehicle=vehicle,
+                               force=force, workers=workers, scheduler=scheduler,
+                               progress=report)
+    rows = []
+    for o in outcomes:
+        if o.skipped:
+            rows.append((o.session.name, f"already written: {o.output} (--force to redo)"))
+        elif o.error is not None:
+            rows.append((o.session.name, f"[red]failed[/]: {o.error}"))
+        else:
+            st = o.stats
+            rows.append((o.session.name, f"{st['solves']} solves, median "
+                                         f"{st['solve_ms_median']:.1f} ms, {st['failures']} "
+                                         f"failed, {st['real_time_factor']:.2f}x real time → "
+                                         f"{o.output}"))
+    console.print(key_value_table(f"replay {len(sessions)} sessions · {settings.config}", rows))
+    if any(o.error is not None for o in outcomes):
+        raise typer.Exit(1)
