@@ -167,3 +167,23 @@ def test_each_kind_of_fit_has_its_line():
     assert fit_summary(ParameterFit(key, None, "N/rad", 2.5e5, identified=False,
                                     note="not identified: 3 samples below 85 %")) == \
         "not identified: 3 samples below 85 % (prior 2.5e+05)"
+
+
+def test_one_sidecar_reader_for_the_report_and_replay(tmp_path):
+    """``read_sidecar`` serves both ``report --calibration`` and ``replay --ukf-noise``."""
+    from lapkit.calibrate.output import read_sidecar, read_ukf_noise
+    from lapkit.errors import InputError
+
+    path = tmp_path / "car.calibration.json"
+    with pytest.raises(InputError, match="no such calibration file"):
+        read_sidecar(path)
+    path.write_text("{not json")
+    with pytest.raises(InputError, match="not JSON"):
+        read_ukf_noise(path)
+    path.write_text(json.dumps({"parameters": {"k": {"value": 3.0}}}))
+    assert read_sidecar(path)["parameters"]["k"]["value"] == 3.0
+    with pytest.raises(InputError, match="has no tuned UKF noise"):
+        read_ukf_noise(path)
+    psd = [8.4e-4, 2.0e-2, 5.6e-7, 1.5e-6, 2.4e-6]
+    path.write_text(json.dumps({"parameters": {}, "ukf": {"process_noise_psd": psd}}))
+    assert read_ukf_noise(path) == tuple(psd)

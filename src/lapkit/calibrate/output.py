@@ -112,16 +112,31 @@ def write_calibration(result: CalibrationResult, path: str | Path, *,
     return written
 
 
+def read_sidecar(path: str | Path) -> dict:
+    """A calibration sidecar (``car.calibration.json``, :func:`sidecar`) as a dict; a
+    one-line :class:`InputError` when it is missing, not JSON or not of that shape."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("no such calibration file", source=path)
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise InputError(f"not JSON ({exc})", source=path) from None
+    params = meta.get("parameters") if isinstance(meta, dict) else None
+    if not isinstance(params, dict) or not all(
+            isinstance(p, dict) and "value" in p for p in params.values()):
+        raise InputError("not a lapkit calibration sidecar (needs 'parameters', each with a "
+                         "'value')", source=path)
+    return meta
+
+
 def read_ukf_noise(path: str | Path | None) -> tuple[float, ...] | None:
     """The tuned process-noise PSDs of a calibration sidecar's ``ukf`` block (None when no
     path is given), for ``lapkit replay --ukf-noise``."""
     if path is None:
         return None
-    try:
-        block = json.loads(Path(path).read_text()).get("ukf")
-    except (OSError, ValueError, AttributeError) as exc:
-        raise InputError(f"not a readable calibration sidecar ({exc})", source=path) from None
-    if not block or len(block.get("process_noise_psd") or []) != 5:
+    block = read_sidecar(path).get("ukf")
+    if not isinstance(block, dict) or len(block.get("process_noise_psd") or []) != 5:
         raise InputError("has no tuned UKF noise (run lapkit calibrate --only ukf)",
                          source=path)
     return tuple(float(v) for v in block["process_noise_psd"])

@@ -13,7 +13,6 @@ The sidecar's shape (what ``lapkit calibrate`` writes, docs/report.md)::
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -77,16 +76,6 @@ def load_calibration(path: Path | None) -> Calibration | None:
     """Read a calibration sidecar (or None when not given)."""
     if path is None:
         return None
-    path = Path(path)
-    if not path.is_file():
-        raise InputError("no such calibration file", source=path)
-    try:
-        meta = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise InputError(f"not JSON ({exc})", source=path) from None
-    params = meta.get("parameters") if isinstance(meta, dict) else None
-    if not isinstance(params, dict) or not all(
-            isinstance(p, dict) and "value" in p for p in params.values()):
-        raise InputError("not a lapkit calibration sidecar (needs 'parameters', each with a "
-                         "'value')", source=path)
-    return Calibration(path, meta)
+    from lapkit.calibrate.output import read_sidecar
+
+    return Calibration(Path(path), read_sidecar(path))
