@@ -26,3 +26,23 @@ def lapkit_rows(path: str | Path, topic: str) -> list[dict[str, Any]]:
     with open(path, "rb") as f:
         return [message_row(s, c, m, factory)
                 for s, c, m in make_reader(f).iter_messages(topics=[topic])]
+
+
+def copy_messages(writer, path: str | Path, keep=None) -> None:
+    """Copy the messages of the MCAP at ``path`` into ``writer`` (an started
+    ``mcap.writer.Writer``), each schema and channel registered once with its metadata;
+    ``keep(channel, n)`` (``n``: the message's index on its topic) selects (default: all)."""
+    schemas, channels, seen = {}, {}, {}
+    with open(path, "rb") as f:
+        for schema, ch, msg in make_reader(f).iter_messages():
+            n = seen[ch.topic] = seen.get(ch.topic, -1) + 1
+            if keep is not None and not keep(ch, n):
+                continue
+            if ch.id not in channels:
+                if schema.id not in schemas:
+                    schemas[schema.id] = writer.register_schema(schema.name, schema.encoding,
+                                                                schema.data)
+                channels[ch.id] = writer.register_channel(ch.topic, ch.message_encoding,
+                                                          schemas[schema.id], ch.metadata)
+            writer.add_message(channels[ch.id], log_time=msg.log_time, data=msg.data,
+                               publish_time=msg.publish_time)

@@ -9,32 +9,19 @@ from typer.testing import CliRunner
 
 from lapkit.errors import InputError
 from lapkit.ingest import ingest
+from tests._mcap import copy_messages
 
 
 def copy_mcap(src, dst, keep, every=None):
     """``src`` with only the channels ``keep`` (mcap's reader and writer); ``every``: topic ->
     keep every n-th message (a lower publish rate)."""
-    from mcap.reader import make_reader
     from mcap.writer import Writer
 
     every = every or {}
-    seen: dict[str, int] = {}
-    with open(src, "rb") as f, open(dst, "wb") as g:
+    with open(dst, "wb") as g:
         w = Writer(g)
         w.start(profile="ros2", library="test")
-        schemas, channels = {}, {}
-        for schema, ch, msg in make_reader(f).iter_messages(topics=list(keep)):
-            k = seen[ch.topic] = seen.get(ch.topic, -1) + 1
-            if k % every.get(ch.topic, 1):
-                continue
-            if ch.id not in channels:
-                if schema.id not in schemas:
-                    schemas[schema.id] = w.register_schema(schema.name, schema.encoding,
-                                                           schema.data)
-                channels[ch.id] = w.register_channel(ch.topic, ch.message_encoding,
-                                                     schemas[schema.id])
-            w.add_message(channels[ch.id], log_time=msg.log_time, data=msg.data,
-                          publish_time=msg.publish_time)
+        copy_messages(w, src, lambda ch, n: ch.topic in keep and n % every.get(ch.topic, 1) == 0)
         w.finish()
     return dst
 

@@ -59,26 +59,15 @@ def test_info_on_a_mcap_with_service_event_channels():
 def with_service_channel(src, out):
     """The MCAP ``src`` with the foreign file's service-event channel spliced in (mcap's reader
     and writer)."""
-    from mcap.reader import make_reader
     from mcap.writer import Writer
+
+    from tests._mcap import copy_messages
 
     with open(out, "wb") as g:
         w = Writer(g)
         w.start(profile="ros2", library="test")
-        for path in (src, SERVICES_MCAP):
-            schemas, channels = {}, {}
-            with open(path, "rb") as f:
-                for schema, ch, msg in make_reader(f).iter_messages():
-                    if path == SERVICES_MCAP and "_service_event" not in ch.topic:
-                        continue
-                    if ch.id not in channels:
-                        if schema.id not in schemas:
-                            schemas[schema.id] = w.register_schema(schema.name, schema.encoding,
-                                                                   schema.data)
-                        channels[ch.id] = w.register_channel(ch.topic, ch.message_encoding,
-                                                             schemas[schema.id], ch.metadata)
-                    w.add_message(channels[ch.id], log_time=msg.log_time, data=msg.data,
-                                  publish_time=msg.publish_time)
+        copy_messages(w, src)
+        copy_messages(w, SERVICES_MCAP, lambda ch, n: "_service_event" in ch.topic)
         w.finish()
     return out
 
