@@ -67,11 +67,17 @@ def transient_weights(t_s: np.ndarray, ax_mps2: np.ndarray) -> np.ndarray:
     return weight
 
 
+def runs_of(mask: np.ndarray) -> list[tuple[int, int]]:
+    """The contiguous runs of True in ``mask`` as ``(first, end)`` row indices (end
+    exclusive)."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], np.asarray(mask).astype(int), [0]])))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
 def _windows(data: PitchData) -> list[Segment]:
-    w = data.weight > 0
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], w.astype(int), [0]])))
+    """The stretches of ``data`` the fit used (weight > 0), as segments."""
     return [Segment(data.session, float(data.t_s[a]), float(data.t_s[b - 1]))
-            for a, b in zip(edges[::2], edges[1::2], strict=True)]
+            for a, b in runs_of(data.weight > 0)]
 
 
 def fit_load_transfer(stretches: list[PitchData], prior_k_1ps: float

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lapkit.calibrate.load_transfer import PitchData, transient_weights
+from lapkit.calibrate.load_transfer import PitchData, runs_of, transient_weights
 
 #: below this speed slip angles and pitch dynamics are not the model's, m/s
 MIN_SPEED_MPS = 5.0
@@ -23,12 +23,8 @@ def valid_rows(table) -> np.ndarray:
 
 def stretches(mask: np.ndarray, t_s: np.ndarray) -> list[np.ndarray]:
     """Contiguous runs of ``mask`` at least :data:`MIN_STRETCH_S` long, as row indices."""
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
-    out = []
-    for a, b in zip(edges[::2], edges[1::2], strict=True):
-        if b - a >= 2 and t_s[b - 1] - t_s[a] >= MIN_STRETCH_S:
-            out.append(np.arange(a, b))
-    return out
+    return [np.arange(a, b) for a, b in runs_of(mask)
+            if b - a >= 2 and t_s[b - 1] - t_s[a] >= MIN_STRETCH_S]
 
 
 def road_grade_rad(session, s_m: np.ndarray) -> np.ndarray:
