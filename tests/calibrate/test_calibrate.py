@@ -187,3 +187,11 @@ def test_one_sidecar_reader_for_the_report_and_replay(tmp_path):
     psd = [8.4e-4, 2.0e-2, 5.6e-7, 1.5e-6, 2.4e-6]
     path.write_text(json.dumps({"parameters": {}, "ukf": {"process_noise_psd": psd}}))
     assert read_ukf_noise(path) == tuple(psd)
+
+
+def test_runs_of_a_mask():
+    from lapkit.calibrate.load_transfer import runs_of
+
+    assert runs_of(np.array([False, True, True, False, True])) == [(1, 3), (4, 5)]
+    assert runs_of(np.array([True] * 3)) == [(0, 3)]
+    assert runs_of(np.zeros(4, bool)) == []
