@@ -31,8 +31,6 @@ def reproduce(
                                "the same settings are reused either way)."),
 ) -> None:
     """Rerun the paper's experiments E1–E6 and write their table and figures."""
-    from dataclasses import replace
-
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from lapkit.errors import InputError
@@ -52,7 +50,7 @@ def reproduce(
     for path in output_paths(output).values():  # before any work
         check_writable(path, force=force)
     base = SimSettings(seed=seed) if solver is None else SimSettings(seed=seed, solver=solver)
-    settings = ReproduceSettings(experiments=chosen, quick=quick, base=replace(base))
+    settings = ReproduceSettings(experiments=chosen, quick=quick, base=base)
     columns = (TextColumn("[bold]{task.description}"), BarColumn(),
                TextColumn("{task.completed}/{task.total} {task.fields[info]}"),
                TimeElapsedColumn())

@@ -162,7 +162,7 @@ class Nmpc:
         self.numeric = NumericModel(vehicle)
         self._lookahead_fn = BufferedFunction(self._build_lookahead())
         self.lookahead_fallbacks = 0  #: lookaheads integrated in numpy (window too short)
-        self.margin_m = 0.5 * vehicle.chassis.body_width_m + self.settings.edge_clearance_m
+        self.margin_m = self.settings.margin_m(vehicle)
         lay = self.problem.layout
 
         def rows(part, count):  # (count, width) positions in w of part(k), k < count

@@ -66,6 +66,11 @@ class NmpcSettings:
     def horizon_m(self) -> float:
         return float(sum(self.steps_m))
 
+    def margin_m(self, vehicle) -> float:
+        """How far inside each track edge the car's centre must stay: half the body width
+        plus ``edge_clearance_m``, m."""
+        return 0.5 * vehicle.chassis.body_width_m + self.edge_clearance_m
+
     def to_dict(self) -> dict:
         return asdict(self)
 

@@ -7,7 +7,7 @@ import numpy as np
 from lapkit.report.figures.style import FigureItem, legend, new_figure, run_colour
 from lapkit.reproduce import metrics as mx
 from lapkit.reproduce.runs import RunFrames
-from lapkit.reproduce.specs import Placement, e4_tag
+from lapkit.reproduce.specs import E1_RUNS, Placement, e4_tag
 
 
 def _local_s(frame, origin_m: float) -> np.ndarray:
@@ -18,7 +18,7 @@ def e1_figures(runs: dict[str, RunFrames], place: Placement) -> list[FigureItem]
     """The paper's Figs. 10 and 11: GG trace through turn 3, then speed, brake torques and
     brake ratio along s."""
     z = place.turn3
-    keys = ["E1-dynamic", "E1-static-1", "E1-static-3", "E1-static-5"]
+    keys = [f"E1-{n}" for n in E1_RUNS]
     fig, ax = new_figure(1, 1)
     for i, k in enumerate(keys):
         w = mx.in_window(runs[k].samples, z.entry_m - 50.0, z.apex_m + 100.0)

@@ -11,7 +11,14 @@ import numpy as np
 from lapkit.reproduce import metrics as mx
 from lapkit.reproduce.metrics import Finding
 from lapkit.reproduce.runs import RunFrames
-from lapkit.reproduce.specs import E4_DROP_FACTORS, E5_STARTS, ExperimentId, Placement, e4_tag
+from lapkit.reproduce.specs import (
+    E1_RUNS,
+    E4_DROP_FACTORS,
+    E5_STARTS,
+    ExperimentId,
+    Placement,
+    e4_tag,
+)
 
 #: the paper's numbers (Sec. VI)
 PAPER = {
@@ -29,45 +36,44 @@ def e1(runs: dict[str, RunFrames], place: Placement, vehicle) -> list[Finding]:
     """Peak braking deceleration of each balance through the turn-3 zone; the dynamic
     balance's brake ratio at the start of braking and its largest."""
     z, p = place.turn3, PAPER["E1"]
+    names, statics = E1_RUNS, E1_RUNS[1:]
+    zones = {n: mx.in_window(runs[f"E1-{n}"].samples, z.entry_m - 50.0, z.apex_m)
+             for n in names}
     out = []
     peaks = {}
-    for name in ("dynamic", "static-1", "static-3", "static-5"):
-        zone = mx.in_window(runs[f"E1-{name}"].samples, z.entry_m - 50.0, z.apex_m)
-        peaks[name] = mx.peak_deceleration_g(zone)
+    for name in names:
+        peaks[name] = mx.peak_deceleration_g(zones[name])
         label = "dynamic balance" if name == "dynamic" else f"static ratio {name[7:]}"
         out.append(Finding("E1", f"peak deceleration, {label}", p[name], peaks[name], "g"))
-    best_static = max(("static-1", "static-3", "static-5"), key=peaks.get)
-    paper_best = max(("static-1", "static-3", "static-5"), key=p.get)
+    best_static = max(statics, key=peaks.get)
+    paper_best = max(statics, key=p.get)
     out.append(Finding("E1", "dynamic − best static, peak deceleration",
                        p["dynamic"] - p[paper_best], peaks["dynamic"] - peaks[best_static], "g",
                        comparison=True,
                        note=f"best static: paper {paper_best[7:]}, lapkit {best_static[7:]}"))
-    trail = {n: mx.trail_braking_g(mx.in_window(runs[f"E1-{n}"].samples, z.entry_m - 50.0,
-                                                 z.apex_m))
-             for n in ("dynamic", "static-1", "static-3", "static-5")}
-    best_trail = max(("static-1", "static-3", "static-5"), key=trail.get)
+    trail = {n: mx.trail_braking_g(zones[n]) for n in names}
+    best_trail = max(statics, key=trail.get)
     out.append(Finding("E1", "peak combined g while trail braking, dynamic − best static", 1.0,
                        trail["dynamic"] - trail[best_trail], "g", comparison=True,
                        sign_only=True,
                        note="paper: a larger GG trace in the trail-braking section for the "
                             f"dynamic balance; trail braking: |a_y| > {mx.TRAIL_AY_G} g and "
                             f"a_x < −{mx.TRAIL_AX_G} g; lapkit's best static: {best_trail[7:]}"))
-    for name in ("dynamic", "static-1", "static-3", "static-5"):
-        zone = mx.in_window(runs[f"E1-{name}"].samples, z.entry_m - 50.0, z.apex_m)
+    for name in names:
         out.append(Finding("E1", f"largest rear utilisation while braking, {name}", 0.9,
-                           mx.peak_utilisation(zone, "rear"),
+                           mx.peak_utilisation(zones[name], "rear"),
                            note="paper: the imposed limit μ_lim = 0.9" if name == "dynamic"
                            else ""))
     times = {n: mx.elapsed_s(mx.in_window(runs[f"E1-{n}"].samples, z.entry_m - 50.0,
                                           z.apex_m + 50.0))
-             for n in ("dynamic", "static-1", "static-3", "static-5")}
-    quickest = min(("static-1", "static-3", "static-5"), key=times.get)
+             for n in names}
+    quickest = min(statics, key=times.get)
     out.append(Finding("E1", "time through the zone, dynamic − quickest static", -1.0,
                        times["dynamic"] - times[quickest], "s", comparison=True,
                        sign_only=True,
                        note=f"paper: the dynamic balance carries more speed through the turn; "
                             f"lapkit's quickest static: {quickest[7:]}"))
-    dyn = mx.in_window(runs["E1-dynamic"].samples, z.entry_m - 50.0, z.apex_m)
+    dyn = zones["dynamic"]
     start, high = mx.brake_ratio_onset(dyn), mx.brake_ratio_high(dyn)
     c, t = vehicle.chassis, vehicle.tyres
     optimum = c.cg_to_rear_axle_m * t.mu_front / (c.cg_to_front_axle_m * t.mu_rear)

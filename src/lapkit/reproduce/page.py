@@ -38,12 +38,12 @@ def _paper_cell(f: Finding) -> str | float | None:
 
 def _sign_cell(f: Finding) -> str:
     s = f.same_sign
-    return "" if s is None else ("yes" if s else "**no**")
+    return "" if s is None else ("yes" if s else "no")
 
 
 def findings_table(findings: list[Finding], title: str, key: str) -> Table:
     rows = [[f.experiment, f.quantity, _paper_cell(f), f.lapkit, f.unit,
-             _sign_cell(f).replace("*", ""), f.ratio, f.note] for f in findings]
+             _sign_cell(f), f.ratio, f.note] for f in findings]
     return Table(title, COLUMNS, rows, FORMATS, key=key,
                  note="same sign: for a difference between two controllers, whether lapkit's "
                       "has the paper's sign. ratio: lapkit / paper.")

@@ -18,7 +18,7 @@ from lapkit.fileio import atomic_path, check_writable, jsonable
 from lapkit.reproduce import figures as fg
 from lapkit.reproduce import findings as fd
 from lapkit.reproduce.page import ExperimentPage, build_page, write_markdown
-from lapkit.reproduce.runs import RunFrames, run_and_store, stored
+from lapkit.reproduce.runs import RunFrames, is_stored, run_and_store, stored
 from lapkit.reproduce.solve_times import e6_file, e6_task
 from lapkit.reproduce.specs import (
     E4_DROP_FACTORS,
@@ -106,7 +106,7 @@ def reproduce(settings: ReproduceSettings, out_dir: Path, *, force: bool = False
     runs_dir = Path(runs_dir) if runs_dir is not None else out_dir / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     tasks = [(s.key, run_and_store, {"spec": s, "folder": str(runs_dir)})
-             for s in specs if stored(runs_dir, s) is None]
+             for s in specs if not is_stored(runs_dir, s)]
     want_e6 = ExperimentId.E6 in settings.experiments
     if want_e6 and not (runs_dir / e6_file(settings.quick)).is_file():
         tasks.append(("E6", e6_task, {"folder": str(runs_dir), "quick": settings.quick,

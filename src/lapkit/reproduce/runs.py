@@ -42,6 +42,7 @@ class RunFrames:
 
 def simulate_run(spec: RunSpec) -> RunFrames:
     """Run ``spec`` (builds the track, vehicle and the reference for its μ_lim, cached)."""
+    from lapkit.nmpc import NmpcSettings
     from lapkit.reference import ReferenceSettings, compute_reference
     from lapkit.sim.loop import simulate_closed_loop
     from lapkit.sim.record import summarise
@@ -63,7 +64,7 @@ def simulate_run(spec: RunSpec) -> RunFrames:
     ukf = pd.DataFrame({k: np.asarray(v) for k, v in result.ukf.items() if np.ndim(v) == 1})
     summary = summarise(result, track, vehicle)
     summary.update(wall_time_s=result.meta["wall_time_s"],
-                   nmpc_margin_m=0.5 * vehicle.chassis.body_width_m + 0.2,
+                   nmpc_margin_m=NmpcSettings().margin_m(vehicle),
                    body_half_width_m=0.5 * vehicle.chassis.body_width_m,
                    reference_lap_time_s=reference.lap_time_s)
     return RunFrames(spec.key, spec.label, samples, solves, ukf, summary)
@@ -74,17 +75,24 @@ def _paths(folder: Path, key: str) -> dict[str, Path]:
         | {"json": folder / f"{key}.json"}
 
 
-def stored(folder: Path, spec: RunSpec) -> RunFrames | None:
-    """The stored result of ``spec`` in ``folder``, or None (missing, partial or stale)."""
+def is_stored(folder: Path, spec: RunSpec) -> bool:
+    """Whether ``folder`` holds a complete run of ``spec`` with its digest (the JSON is
+    written last; nothing else is read)."""
     paths = _paths(folder, spec.key)
     if not all(p.is_file() for p in paths.values()):
-        return None
+        return False
     try:
-        meta = json.loads(paths["json"].read_text())
+        return json.loads(paths["json"].read_text()).get("digest") == spec.digest()
     except (OSError, json.JSONDecodeError):
+        return False
+
+
+def stored(folder: Path, spec: RunSpec) -> RunFrames | None:
+    """The stored result of ``spec`` in ``folder``, or None (missing, partial or stale)."""
+    if not is_stored(folder, spec):
         return None
-    if meta.get("digest") != spec.digest():
-        return None
+    paths = _paths(folder, spec.key)
+    meta = json.loads(paths["json"].read_text())
     return RunFrames(spec.key, spec.label, pd.read_parquet(paths["samples"]),
                      pd.read_parquet(paths["solves"]), pd.read_parquet(paths["ukf"]),
                      meta["summary"])

@@ -125,6 +125,9 @@ class Placement:
                    length_m=track.length_m)
 
 
+#: E1's static brake ratios τ_f/τ_r and its runs (keys ``E1-<name>``), the dynamic first
+E1_STATIC_RATIOS = (1.0, 3.0, 5.0)
+E1_RUNS = ("dynamic", *(f"static-{r:g}" for r in E1_STATIC_RATIOS))
 #: the run up to a zone (m before the reference's speed maximum) and the run out after its apex
 ZONE_LEAD_M, ZONE_TAIL_M = 200.0, 150.0
 #: E4: how far before the hairpin's braking the run starts and the friction drop begins, m
@@ -162,7 +165,7 @@ def experiment_runs(experiment: ExperimentId, place: Placement, base: SimSetting
         runs = [RunSpec("E1-dynamic", experiment, "dynamic balance", common)]
         runs += [RunSpec(f"E1-static-{r:g}", experiment, f"static {r:g}",
                          replace(common, static_brake_ratio=float(r), load_transfer=False))
-                 for r in (1, 3, 5)]
+                 for r in E1_STATIC_RATIOS]
         return runs
     if experiment is E.E2:
         s0, dist = _zone_window(place.turn3, quick)

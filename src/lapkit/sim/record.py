@@ -148,6 +148,8 @@ def lap_times(result) -> list[float]:
 
 def summarise(result, track, vehicle) -> dict:
     """The run's numbers (all plain floats; JSON-ready)."""
+    from lapkit.nmpc import NmpcSettings
+
     vehicle = plant_vehicle_of(result, vehicle)
     smp = result.samples
     g = vehicle.gravity_mps2
@@ -155,7 +157,7 @@ def summarise(result, track, vehicle) -> dict:
     wl, wr = track.at(smp["s_m"], "width_left_m", "width_right_m")
     e = smp["e_m"]
     off_asphalt = (e > wl - half) | (e < -(wr - half))
-    clearance = half + 0.2
+    clearance = NmpcSettings().margin_m(vehicle)  # the NMPC's bound
     off_bound = (e > wl - clearance) | (e < -(wr - clearance))
     a_tyre = np.hypot(smp["ax_tyre_mps2"], smp["ay_tyre_mps2"]) / g
     a_kin = np.hypot(smp["ax_mps2"], smp["ay_mps2"]) / g
